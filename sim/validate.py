@@ -1,0 +1,92 @@
+"""Checks shared by every object built from user input (parameters, roads, scenarios).
+
+A check names the dotted field and the accepted range, e.g.
+"road.speed_mps must be > 0 and <= 100, got 0.0".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from sim.errors import ParameterError
+
+
+def _describe_range(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
+    return " and ".join(parts) if parts else "finite"
+
+
+def number(
+    field: str,
+    value: object,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """Return ``value`` as a finite float inside [lo, hi] (or the open variants), else raise."""
+    accepted = _describe_range(lo, hi, lo_open, hi_open)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(field, f"must be a number ({accepted}), got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ParameterError(field, f"must be finite ({accepted}), got {x!r}")
+    too_low = lo is not None and (x <= lo if lo_open else x < lo)
+    too_high = hi is not None and (x >= hi if hi_open else x > hi)
+    if too_low or too_high:
+        raise ParameterError(field, f"must be {accepted}, got {x:g}")
+    return x
+
+
+def integer(field: str, value: object, lo: int, hi: int) -> int:
+    """Return ``value`` as an int in [lo, hi]; floats with an integral value are accepted."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(field, f"must be an integer from {lo} to {hi}, got {value!r}")
+    if isinstance(value, float) and (not math.isfinite(value) or value != int(value)):
+        raise ParameterError(field, f"must be an integer from {lo} to {hi}, got {value!r}")
+    n = int(value)
+    if not lo <= n <= hi:
+        raise ParameterError(field, f"must be an integer from {lo} to {hi}, got {n}")
+    return n
+
+
+def boolean(field: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterError(field, f"must be true or false, got {value!r}")
+    return value
+
+
+def choice(field: str, value: object, allowed: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in allowed:
+        raise ParameterError(field, f"must be one of {', '.join(allowed)}, got {value!r}")
+    return value
+
+
+def mapping(field: str, value: object) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ParameterError(field, f"must be an object (a table of named values), got {value!r}")
+    for key in value:
+        if not isinstance(key, str):
+            raise ParameterError(field, f"keys must be strings, got {key!r}")
+    return value
+
+
+def no_unknown_keys(field: str, value: Mapping[str, Any], known: set[str]) -> None:
+    unknown = sorted(set(value) - known)
+    if unknown:
+        where = f"{field}." if field else ""
+        raise ParameterError(
+            f"{where}{unknown[0]}",
+            f"is not a known field; known fields: {', '.join(sorted(known))}",
+        )
+
+
+def join(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
