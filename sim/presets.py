@@ -1,0 +1,117 @@
+"""The thesis's tests by name (SPEC 4), as scenario objects of the one JSON shape.
+
+Roads (thesis ch. 4 and 6): a 30 cm long, 2 cm high bump at 72 km/h; a 2 mm 15 Hz sine; a
+10 mm 0.5 Hz sine; each passive, with ideal LQR, and with LQR through the voice coil and its
+force loop (the "realistic" model of ch. 6). Actuator tests (ch. 5): open-loop 14 V sines at
+0.1 and 5 Hz; position control (step, 10 mm sines at 0.16, 1 and 5 Hz); force control (20 N
+0.5 Hz sine, without and with the load-cell filter; the bump's ideal LQR force).
+"""
+
+from __future__ import annotations
+
+import copy
+from functools import cache
+from typing import Any
+
+from sim.errors import ParameterError
+
+BUMP = {"kind": "bump", "height_m": 0.02, "length_m": 0.30, "speed_mps": 20.0, "start_s": 0.5}
+SINE_15HZ = {"kind": "sine", "amplitude_m": 0.002, "frequency_hz": 15.0, "start_s": 0.0}
+SINE_05HZ = {"kind": "sine", "amplitude_m": 0.010, "frequency_hz": 0.5, "start_s": 0.0}
+FLAT = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0, "start_s": 0.0}
+LQR = {"kind": "lqr", "weights": "ride-moderate"}
+COIL = {"kind": "voice_coil", "force_pid": {"kp": 0.4, "ki": 40.0, "kd": 0.0}, "filter_hz": 50.0}
+POSITION_GAINS = {"kp": 600.0, "ki": 3000.0, "kd": 20.0}
+
+
+def _scenario(name: str, road: dict[str, Any], controller: dict[str, Any],
+              actuator: dict[str, Any], duration_s: float) -> dict[str, Any]:
+    return {"name": name, "road": road, "controller": controller, "actuator": actuator,
+            "plant": "nonlinear", "duration_s": duration_s, "control_rate_hz": 1000.0}
+
+
+def _road_tests() -> list[tuple[str, dict[str, Any]]]:
+    roads = [("bump", BUMP, 3.0, "30 cm long, 2 cm high bump at 72 km/h"),
+             ("sine-15hz", SINE_15HZ, 2.0, "2 mm 15 Hz sine road"),
+             ("sine-0.5hz", SINE_05HZ, 8.0, "10 mm 0.5 Hz sine road")]
+    out = []
+    for key, road, duration, words in roads:
+        out.append((f"{words}, passive suspension",
+                    _scenario(f"{key}-passive", road, {"kind": "passive"}, {"kind": "ideal"},
+                              duration)))
+        out.append((f"{words}, ideal LQR (ride-moderate), force applied exactly",
+                    _scenario(f"{key}-lqr", road, LQR, {"kind": "ideal"}, duration)))
+        out.append((f"{words}, LQR through the voice coil and its force PID on the load cell",
+                    _scenario(f"{key}-lqr-actuator", road, LQR, COIL, duration)))
+    return out
+
+
+def _actuator_tests() -> list[tuple[str, dict[str, Any]]]:
+    out = []
+    for f, duration in ((0.1, 20.0), (5.0, 2.0)):
+        volts = {"kind": "sine", "amplitude_V": 14.0, "frequency_hz": f, "start_s": 0.0}
+        out.append((f"open-loop 14 V {f:g} Hz sine on the coil, flat road",
+                    _scenario(f"open-loop-{f:g}hz", FLAT, {"kind": "open_loop",
+                              "voltage": volts}, {"kind": "voice_coil"}, duration)))
+    step = {"kind": "step", "height_m": 0.01, "start_s": 0.5, "rise_s": 0.01}
+    out.append(("position control: 10 mm suspension-deflection step",
+                _scenario("position-step", FLAT, {"kind": "position_pid",
+                          "gains": POSITION_GAINS, "reference": step}, {"kind": "voice_coil"},
+                          3.0)))
+    for f, duration in ((0.16, 25.0), (1.0, 6.0), (5.0, 3.0)):
+        ref = {"kind": "sine", "amplitude_m": 0.01, "frequency_hz": f, "start_s": 0.0}
+        out.append((f"position control: 10 mm {f:g} Hz sine reference",
+                    _scenario(f"position-sine-{f:g}hz", FLAT, {"kind": "position_pid",
+                              "gains": POSITION_GAINS, "reference": ref},
+                              {"kind": "voice_coil"}, duration)))
+    force = {"kind": "sine", "amplitude_N": 20.0, "frequency_hz": 0.5, "start_s": 0.0}
+    out.append(("force control: 20 N 0.5 Hz sine, load cell unfiltered",
+                _scenario("force-sine-0.5hz", FLAT, {"kind": "force_pid", "reference": force},
+                          {"kind": "voice_coil", "force_pid": COIL["force_pid"]}, 8.0)))
+    out.append(("force control: 20 N 0.5 Hz sine, load cell low-passed at 50 Hz",
+                _scenario("force-sine-0.5hz-filtered", FLAT, {"kind": "force_pid",
+                          "reference": force}, COIL, 8.0)))
+    fast = dict(force, frequency_hz=15.0)
+    out.append(("force control: 20 N 15 Hz sine, load cell low-passed at 50 Hz",
+                _scenario("force-sine-15hz", FLAT, {"kind": "force_pid", "reference": fast},
+                          COIL, 2.0)))
+    return out
+
+
+@cache
+def _bump_lqr_force() -> dict[str, Any]:
+    """The force the ideal LQR demands on the bump, as a samples waveform (0.4-1.5 s)."""
+    from sim.scenario import scenario_from_mapping
+    from sim.simulator import simulate
+
+    base = _scenario("bump-lqr", BUMP, LQR, {"kind": "ideal"}, 1.5)
+    trace, _ = simulate(scenario_from_mapping(base))
+    t = trace.column("t")
+    keep = t >= 0.4
+    return {"kind": "samples", "t_s": [round(float(v), 6) for v in t[keep]],
+            "values_N": [round(float(v), 4) for v in trace.column("f_cmd")[keep]]}
+
+
+@cache
+def _catalogue() -> tuple[tuple[str, str, dict[str, Any]], ...]:
+    rows = [(s["name"], words, s) for words, s in _road_tests() + _actuator_tests()]
+    tracking = _scenario("force-track-bump-lqr", FLAT, {"kind": "force_pid",
+                         "reference": _bump_lqr_force()}, COIL, 2.0)
+    rows.append(("force-track-bump-lqr",
+                 "force control: the coil tracks the ideal LQR force of the bump test", tracking))
+    return tuple(rows)
+
+
+def presets() -> list[dict[str, Any]]:
+    """Every preset as {name, description, scenario} (a fresh copy each call)."""
+    return [{"name": n, "description": d, "scenario": copy.deepcopy(s)}
+            for n, d, s in _catalogue()]
+
+
+def preset(name: str) -> dict[str, Any]:
+    """The scenario object of one preset; unknown names list the known ones."""
+    for n, _, s in _catalogue():
+        if n == name:
+            return copy.deepcopy(s)
+    names = ", ".join(n for n, _, _ in _catalogue())
+    raise ParameterError("preset", f"must be one of {names}, got {name!r}")
