@@ -2,8 +2,9 @@
 
 One subcommand per ``_cmd_<name>(args) -> int``, registered in build_parser(); main() is the
 single error boundary: a user's mistake (a ParameterError, an argparse usage error, an
-unreadable or invalid rig file) ends with exit code 2 and exactly one line on stderr naming
-the field and the accepted range, never a traceback.
+unreadable or invalid rig, scenario or sweep file) ends with exit code 2 and exactly one line
+on stderr naming the field and the accepted range, never a traceback. A test whose state
+diverges (DivergenceError) ends with exit code 1 and one line saying when and why.
 
 Heavy modules (scipy, numba, the simulator) are imported only inside the code that needs them
 (sim.lqr defers scipy to its first design), so `quartercar modes` answers without loading them.
@@ -12,23 +13,32 @@ Heavy modules (scipy, numba, the simulator) are imported only inside the code th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
+import os
+import stat
 import sys
+import time
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import IO, Any, NoReturn
 
 import numpy as np
 
+from sim import validate
 from sim.bode import frequency_response, log_frequencies
-from sim.errors import ParameterError
+from sim.errors import DivergenceError, ParameterError
 from sim.linear import STATE_NAMES, FloatArray, design_model
 from sim.lqr import DEFAULT_WEIGHTS, WEIGHT_SETS, LqrWeights, design_lqr
 from sim.modes import modes
 from sim.params import RigConfig
 
 PROG = "quartercar"
+MAX_WORKERS = 256
+"""The bound sim.batch.run_batch puts on workers; checked here before any file is touched."""
+CSV_CHUNK_ROWS = 8192
+"""Trace rows formatted at a time: a long run's CSV never sits in memory as text."""
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -97,6 +107,25 @@ def load_rig_file(path: str | None) -> RigConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("rig_file", f"{path!r} is not valid TOML: {exc}") from exc
     return RigConfig.from_mapping(data)
+
+
+def load_json_file(path: str, field: str) -> Any:
+    """The parsed JSON document of a scenario or sweep file; errors name the file and place."""
+    try:
+        with open(path, "rb") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ParameterError(field, f"cannot read {path!r}: {exc.strerror or exc}") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ParameterError(
+            field, f"{path!r} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        ) from exc
+    except UnicodeDecodeError as exc:
+        raise ParameterError(field, f"{path!r} is not UTF-8 text: {exc.reason}") from exc
+    except RecursionError as exc:
+        raise ParameterError(field, f"{path!r} is nested too deeply") from exc
 
 
 def _weights(args: argparse.Namespace) -> LqrWeights:
@@ -183,7 +212,7 @@ def _cmd_lqr(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_csv(out: IO[str], header: list[str], rows: list[list[float]]) -> None:
+def _write_csv(out: IO[str], header: list[str], rows: Sequence[Sequence[object]]) -> None:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(header)
     writer.writerows(rows)
@@ -204,6 +233,131 @@ def _cmd_bode(args: argparse.Namespace) -> int:
             _write_csv(out, header, rows)
     except OSError as exc:
         raise ParameterError("out", f"cannot write {args.out!r}: {exc.strerror}") from exc
+    return 0
+
+
+@contextlib.contextmanager
+def _output_file(path: str) -> Iterator[IO[str]]:
+    """``path`` opened for writing text; removed again if the block fails (no partial CSV).
+
+    Only a regular file is removed: ``--out /dev/null`` stays. Errors while opening or
+    writing become ParameterErrors of ``out``.
+    """
+    try:
+        out = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed below)
+    except OSError as exc:
+        raise ParameterError("out", f"cannot write {path!r}: {exc.strerror or exc}") from exc
+    regular = stat.S_ISREG(os.fstat(out.fileno()).st_mode)
+    try:
+        with out:
+            yield out
+    except BaseException as exc:
+        if regular:
+            with contextlib.suppress(OSError):
+                os.remove(path)
+        if isinstance(exc, OSError):
+            raise ParameterError("out", f"cannot write {path!r}: {exc.strerror or exc}") from exc
+        raise
+
+
+def write_trace_csv(out: IO[str], data: FloatArray) -> None:
+    """Header COLUMNS (SPEC 5.1, then the measured channels), one row per tick.
+
+    Each value is the shortest text that reads back as the same float64 (Python's repr):
+    exact, and NaN as "nan". Rows are formatted CSV_CHUNK_ROWS at a time.
+    """
+    from sim.simulator import COLUMNS
+
+    out.write(",".join(COLUMNS) + "\n")
+    for start in range(0, len(data), CSV_CHUNK_ROWS):
+        rows = data[start : start + CSV_CHUNK_ROWS].tolist()
+        out.write("".join(",".join(map(repr, row)) + "\n" for row in rows))
+
+
+def _scenario_mapping(args: argparse.Namespace) -> Any:
+    from sim.presets import preset
+
+    if args.preset is not None:
+        return preset(args.preset)
+    return load_json_file(args.scenario, "scenario_file")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from sim.scenario import scenario_from_mapping
+    from sim.simulator import simulate
+
+    if args.out == "-":
+        raise ParameterError("out", "must be a file name: stdout carries the metrics")
+    rig = load_rig_file(args.rig_file)
+    scenario = scenario_from_mapping(_scenario_mapping(args))
+    with contextlib.ExitStack() as stack:
+        out = stack.enter_context(_output_file(args.out)) if args.out is not None else None
+        trace, metrics = simulate(scenario, rig)  # DivergenceError: exit 1, file removed
+        if out is not None:
+            write_trace_csv(out, trace.data)
+    document: dict[str, Any] = {"status": trace.status, **metrics}
+    if trace.trip is not None:
+        document["trip"] = trace.trip
+        print(
+            f"{PROG}: warning: tripped at t = {trace.trip['t']:.4f} s "
+            f"(tick {trace.trip['index']}): {trace.trip['reason']}",
+            file=sys.stderr,
+        )
+    _print_json(document)
+    return 0
+
+
+def _cmd_presets(args: argparse.Namespace) -> int:
+    from sim.presets import presets
+
+    load_rig_file(args.rig_file)  # presets do not depend on the rig; a bad file is still refused
+    _print_json(presets())
+    return 0
+
+
+def _cell(value: object) -> object:
+    """A varied value as a CSV cell: text as is, anything else as its JSON (floats exact)."""
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def sweep_table(
+    paths: Sequence[str], combinations: Sequence[Sequence[Any]], results: Sequence[dict[str, Any]]
+) -> tuple[list[str], list[list[object]]]:
+    """Header and rows: the varied paths, status, every metric seen (first-seen order), error.
+
+    A test without some metric (a diverged one has none) gets an empty cell there.
+    """
+    metrics = list(dict.fromkeys(k for r in results for k in r if k not in ("status", "error")))
+    header = [*paths, "status", *metrics, "error"]
+    rows = [
+        [*map(_cell, combo), r["status"], *(r.get(m, "") for m in metrics), r.get("error", "")]
+        for combo, r in zip(combinations, results, strict=True)
+    ]
+    return header, rows
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sim.batch import run_batch, sweep_from_mapping
+
+    rig = load_rig_file(args.rig_file)
+    workers = None
+    if args.workers is not None:
+        workers = validate.integer("workers", _number(args.workers), 1, MAX_WORKERS)
+    sweep = sweep_from_mapping(load_json_file(args.sweep, "sweep_file"))
+    with contextlib.ExitStack() as stack:
+        out = sys.stdout if args.out == "-" else stack.enter_context(_output_file(args.out))
+        start = time.perf_counter()
+        results = run_batch(sweep.scenarios, rig, workers)
+        elapsed = time.perf_counter() - start
+        header, rows = sweep_table(sweep.paths, sweep.combinations, results)
+        _write_csv(out, header, rows)
+    diverged = sum(r["status"] == "diverged" for r in results)
+    tripped = sum(r["status"] == "tripped" for r in results)
+    print(
+        f"{PROG}: sweep: {len(results)} tests in {elapsed:.2f} s, {diverged + tripped} failed "
+        f"({diverged} diverged, {tripped} tripped)",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -230,6 +384,24 @@ def build_parser() -> argparse.ArgumentParser:
     bode.add_argument("--f-max", default="100", metavar="HZ", help="highest frequency (100)")
     bode.add_argument("--points", default="500", metavar="N", help="log-spaced points (500)")
     bode.add_argument("--out", required=True, metavar="FILE.csv", help="CSV file, - for stdout")
+
+    simulate = add("simulate", _cmd_simulate, "run one test as fast as it can (SPEC 4, 5)", rig)
+    source = simulate.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "scenario", nargs="?", metavar="SCENARIO.json", help="a test as JSON (SPEC 4)"
+    )
+    source.add_argument("--preset", metavar="NAME", help="a named test (quartercar presets)")
+    simulate.add_argument("--out", metavar="FILE.csv", help="write the trace (SPEC 5.1) as CSV")
+    add("presets", _cmd_presets, "the named tests, JSON list of {name, description, scenario}", rig)
+    sweep = add("sweep", _cmd_sweep, "many tests: a base scenario and the fields to vary, CSV", rig)
+    sweep.add_argument(
+        "sweep",
+        metavar="SWEEP.json",
+        help='{"base": {...}, "vary": {"road.frequency_hz": {"from": 0.5, '
+        '"to": 30, "points": 100}}}',
+    )
+    sweep.add_argument("--workers", metavar="N", help="threads (default: one per core)")
+    sweep.add_argument("--out", required=True, metavar="FILE.csv", help="CSV file, - for stdout")
     return parser
 
 
@@ -238,7 +410,10 @@ def _one_line(message: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one command; 0 on success, 2 with one stderr line on a user's mistake."""
+    """Run one command; 0 on success, 2 on a user's mistake, 1 on a diverged test.
+
+    Both failures print exactly one line on stderr.
+    """
     parser = build_parser()
     try:
         try:
@@ -251,6 +426,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(_one_line(str(exc)), file=sys.stderr)
     except ParameterError as exc:
         print(_one_line(f"{PROG}: error: {exc}"), file=sys.stderr)
+    except DivergenceError as exc:
+        print(_one_line(f"{PROG}: error: {exc}"), file=sys.stderr)
+        return 1
     return 2
 
 

@@ -25,13 +25,27 @@ import numpy as np
 
 from sim.jit import kernel
 from sim.pid import pid_update
-from sim.plant import KF, N_STATE, STATIC_TIRE, VSUP, derivatives, rk4_step, tire_force
-from sim.road import signal_at
+from sim.plant import (
+    INV_IND,
+    INV_MS,
+    INV_MU,
+    KF,
+    N_STATE,
+    PLANT_LINEAR,
+    STATIC_TIRE,
+    VSUP,
+    derivatives,
+    rk4_step,
+    state_of,
+    tire_force,
+)
+from sim.road import rate_at, signal_at
 from sim.sensors import (
     lowpass,
     measure_acceleration,
     measure_displacement,
     measure_force,
+    normals5,
 )
 
 # Outer controllers.
@@ -127,6 +141,7 @@ def advance(
     x: np.ndarray,
     mem: np.ndarray,
     rng: np.ndarray,
+    gauss: np.ndarray,
     out: np.ndarray,
 ) -> tuple[int, int]:
     """Run ticks tick0 … tick0 + n − 1, writing one row each into out[0:n].
@@ -135,23 +150,28 @@ def advance(
     offending tick, when the state diverges (STATUS_DIVERGED, the code in mem[MEM_TRIP]) or
     a limit trips (STATUS_TRIPPED); a tripped or e-stopped actuator gives zero force/voltage.
     """
-    d = np.empty(N_STATE)
-    work = np.empty((5, N_STATE))
     h = period / substeps
     vsup = coil[VSUP]
+    # how a change of the held force moves ẋ (B of the plant), for the right-limit derivative
+    b1 = lin[1, 4] if plant == PLANT_LINEAR else mech[INV_MS]
+    b3 = lin[3, 4] if plant == PLANT_LINEAR else -mech[INV_MU]
     for j in range(n):
         k = tick0 + j
         t = k * period
         zr, vr = signal_at(road_kind, road_par, road_table, t)
 
-        # 1. sensors, with the force that acted until t_k
-        derivatives(x, vr, mem[MEM_FORCE], mem[MEM_VOLTAGE], coil_on, plant, mech, lin, coil, d)
-        fa_now = coil[KF] * x[4] if coil_on else mem[MEM_FORCE]
-        f_meas = lowpass(measure_force(fa_now, t, sens, rng), filt_coef, filt_state)
-        zsusp_meas = measure_displacement(x[0], sens, rng)
-        zt_meas = measure_displacement(x[2], sens, rng)
-        acc_s_meas = measure_acceleration(d[1], sens, rng)
-        acc_u_meas = measure_acceleration(d[3], sens, rng)
+        # 1. sensors, with the force and voltage held until t_k (noise drawn in a fixed order)
+        old_force = mem[MEM_FORCE]
+        old_voltage = mem[MEM_VOLTAGE]
+        d = derivatives(state_of(x), vr, old_force, old_voltage, coil_on, plant, mech, lin,
+                        coil)
+        fa_now = coil[KF] * x[4] if coil_on else old_force
+        w0, w1, w2, w3, w4 = normals5(rng, gauss)
+        f_meas = lowpass(measure_force(fa_now, t, w0, sens), filt_coef, filt_state)
+        zsusp_meas = measure_displacement(x[0], w1, sens)
+        zt_meas = measure_displacement(x[2], w2, sens)
+        acc_s_meas = measure_acceleration(d[1], w3, sens)
+        acc_u_meas = measure_acceleration(d[3], w4, sens)
 
         # 2. outer controller
         ref = math.nan
@@ -162,7 +182,7 @@ def advance(
             f_cmd = -ctrl[CTRL_CSKY] * x[1]
         elif ctrl_kind == CTRL_FORCE_REFERENCE:
             f_cmd = signal_at(ref_kind, ref_par, ref_table, t)[0]
-        elif ctrl_kind == CTRL_POSITION_PID or ctrl_kind == CTRL_OPEN_LOOP:
+        elif ctrl_kind == CTRL_POSITION_PID or ctrl_kind == CTRL_OPEN_LOOP:  # noqa: SIM109
             f_cmd = math.nan
             ref = signal_at(ref_kind, ref_par, ref_table, t)[0]
 
@@ -206,8 +226,13 @@ def advance(
         mem[MEM_FORCE] = force
         mem[MEM_VOLTAGE] = voltage
 
-        # 5. the row: state at t_k, accelerations with the force acting from t_k
-        derivatives(x, vr, force, voltage, coil_on, plant, mech, lin, coil, d)
+        # 5. the row: state at t_k, accelerations with the force acting from t_k. ẋ is
+        # affine in the held force and voltage, so the left limit is moved, not recomputed.
+        if coil_on:
+            d = (d[0], d[1], d[2], d[3], d[4] + (voltage - old_voltage) * coil[INV_IND])
+        else:
+            step = force - old_force
+            d = (d[0], d[1] + b1 * step, d[2], d[3] + b3 * step, d[4])
         zu = zr - x[2]
         row = out[j]
         row[0] = t
@@ -240,8 +265,11 @@ def advance(
             ts = t + s * h
             if tire_force(x[2], mech) <= -mech[STATIC_TIRE]:
                 mem[MEM_AIRBORNE] += h
-            rk4_step(x, ts, h, road_kind, road_par, road_table, force, voltage, coil_on,
-                     plant, mech, lin, coil, work)
+            if s > 0:
+                d = derivatives(state_of(x), rate_at(road_kind, road_par, road_table, ts),
+                                force, voltage, coil_on, plant, mech, lin, coil)
+            rk4_step(x, d, ts, h, road_kind, road_par, road_table, force, voltage, coil_on,
+                     plant, mech, lin, coil)
         code = _divergence(x)
         if code != 0:
             mem[MEM_TRIP] = code

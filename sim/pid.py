@@ -101,7 +101,7 @@ def pid_update(
     state[LAST_Y] = measurement
     state[LAST_E] = e
     raw = gains[KP] * e + state[INTEGRAL] + gains[KD] * state[DERIV]
-    u = gains[SIGN] * raw
+    u: float = gains[SIGN] * raw
     limit = gains[UMAX]
     clipped = u > limit or u < -limit
     if u > limit:

@@ -163,6 +163,26 @@ def signal_at(kind_code: int, par: Array, table: Array, t: float) -> tuple[float
 
 
 @kernel
+def rate_at(kind_code: int, par: Array, table: Array, t: float) -> float:
+    """Only the time derivative of `signal_at` (the integrator's stages need no value).
+
+    Same formulas, without the trigonometry of the value: the RK4 stages call it three
+    times per physics step.
+    """
+    rate: float = 0.0
+    if kind_code == KIND_BUMP or kind_code == KIND_STEP:  # noqa: SIM109 (compiled code)
+        end = par[2] if kind_code == KIND_BUMP else par[1] + par[2]
+        if par[1] <= t <= end:
+            rate = 0.5 * par[0] * par[3] * math.sin(par[3] * (t - par[1]))
+    elif kind_code == KIND_SINE:
+        if t >= par[1]:
+            rate = par[0] * par[2] * math.cos(par[2] * (t - par[1]))
+    elif kind_code != KIND_ZERO:
+        rate = signal_at(kind_code, par, table, t)[1]
+    return rate
+
+
+@kernel
 def _hermite(p0: float, d0: float, p1: float, d1: float, s: float,
              h: float) -> tuple[float, float]:
     """Cubic Hermite on [0, 1] from end values p and slopes d [per s], step h [s]."""

@@ -9,7 +9,11 @@
      "physics_step_s": 0.0005, "seed": 0}
 
 physics_step_s is the largest RK4 step: each control tick is split into
-ceil(T/physics_step_s) equal substeps. seed makes the sensor noise reproducible.
+ceil(T/physics_step_s) equal substeps. Left out, it is 1 ms with the ideal actuator (one RK4
+step per 1 kHz tick: within 0.2 % of peak of a tight-tolerance solution on the thesis's
+tests, see tests/sim/test_simulator.py) and 0.25 ms with the voice coil, a third of the
+default coil's electrical time constant L/R = 0.75 ms (set it smaller for a faster coil).
+seed makes the sensor noise reproducible.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ from sim.road import Shape, shape_from_mapping
 PLANTS = ("nonlinear", "linear")
 MAX_DURATION_S = 3600.0
 MAX_TICKS = 20_000_000
+DEFAULT_STEP_S = 1e-3
+COIL_STEP_S = 2.5e-4  # a third of L/R = 0.75 ms of the default coil
 KEYS = {"name", "road", "controller", "actuator", "plant", "duration_s", "control_rate_hz",
         "physics_step_s", "seed", "description"}
 
@@ -43,7 +49,7 @@ class Scenario:
     plant: str = "nonlinear"
     duration_s: float = 3.0
     control_rate_hz: float = 1000.0
-    physics_step_s: float = 5e-4
+    physics_step_s: float = DEFAULT_STEP_S
     seed: int = 0
 
     @property
@@ -53,7 +59,7 @@ class Scenario:
     @property
     def ticks(self) -> int:
         """Rows of the trace: t = 0, T, …, up to but not past duration_s."""
-        return int(math.floor(self.duration_s * self.control_rate_hz + 1e-9)) + 1
+        return math.floor(self.duration_s * self.control_rate_hz + 1e-9) + 1
 
     @property
     def substeps(self) -> int:
@@ -88,7 +94,8 @@ def scenario_from_mapping(values: Mapping[str, Any]) -> Scenario:
         raise ParameterError("duration_s", f"must be <= {MAX_TICKS / rate:g} s at "
                              f"control_rate_hz {rate:g} (at most {MAX_TICKS} ticks), "
                              f"got {duration:g}")
-    step = validate.number("physics_step_s", values.get("physics_step_s", 5e-4), 1e-6, 1e-2)
+    step = validate.number("physics_step_s", values.get("physics_step_s", DEFAULT_STEP_S),
+                           1e-6, 1e-2)
     seed = validate.integer("seed", values.get("seed", 0), 0, 2**62)
     plant = validate.choice("plant", values.get("plant", "nonlinear"), PLANTS)
     road = shape_from_mapping(values.get("road", {"kind": "bump"}), field="road", unit="m",
@@ -96,6 +103,8 @@ def scenario_from_mapping(values: Mapping[str, Any]) -> Scenario:
     controller = controller_from_mapping(values.get("controller", {"kind": "passive"}),
                                          duration)
     actuator = actuator_from_mapping(values.get("actuator", {"kind": "ideal"}), rate)
+    if "physics_step_s" not in values and actuator.coil:
+        step = COIL_STEP_S
     if controller.kind in NEEDS_COIL and not actuator.coil:
         raise ParameterError("actuator.kind", f"must be voice_coil for a {controller.kind} "
                              f"controller (it drives the coil voltage), got {actuator.kind!r}")

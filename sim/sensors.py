@@ -10,7 +10,8 @@ channels, LSB = 2·U/2^bits, SPEC 3 / hardware-notes):
     accelerom.  u = s·a + n_a·s·w, clipped to ±s·a_range (dynamic part: the 1 g offset of a
                 real sensor is removed as a calibration would);  a_meas = q(u)/s
 
-with w ~ N(0, 1) per sample from a seeded generator, so a run is reproducible, and q() the
+with w ~ N(0, 1) per sample from a seeded generator (drawn by the caller), so a run
+is reproducible, and q() the
 ADC: round to the nearest count, clipped to the converter's codes. The optional low-pass
 of the load-cell signal is a second-order Butterworth at the control rate.
 """
@@ -75,22 +76,48 @@ def new_rng(seed: int) -> np.ndarray:
 
 
 @kernel
-def uniform(rng: np.ndarray) -> float:
-    """Next uniform number in (0, 1) from SplitMix64 (Steele, Lea, Flood 2014)."""
+def next_word(rng: np.ndarray) -> np.uint64:
+    """Next 64 random bits from SplitMix64 (Steele, Lea, Flood 2014); rng is its state."""
     rng[0] += _SPLITMIX_GAMMA
     z = rng[0]
     z = (z ^ (z >> _S30)) * _MIX1
     z = (z ^ (z >> _S27)) * _MIX2
-    z = z ^ (z >> _S31)
-    return (float(z >> _S11) + 0.5) / _TWO_POW_53
+    word: np.uint64 = z ^ (z >> _S31)
+    return word
 
 
 @kernel
-def normal(rng: np.ndarray) -> float:
-    """Standard normal number by the Box-Muller transform of two uniforms."""
-    u1 = uniform(rng)
-    u2 = uniform(rng)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+def uniform(rng: np.ndarray) -> float:
+    """Next uniform number in (0, 1): the top 53 bits of a word, centred in their cell."""
+    u: float = (float(next_word(rng) >> _S11) + 0.5) / _TWO_POW_53
+    return u
+
+
+GAUSS_BITS = 12
+_GAUSS_MASK = np.uint64((1 << GAUSS_BITS) - 1)
+_GAUSS_SHIFTS = tuple(np.uint64(GAUSS_BITS * j) for j in range(5))
+
+
+def gauss_table() -> np.ndarray:
+    """4096 equally likely standard-normal values: the quantiles Φ⁻¹((k + ½)/4096), scaled
+    to unit variance. One 64-bit draw indexes five of them (`normals5`): white Gaussian noise
+    at a fraction of the cost of Box-Muller, ample for sensor noise (tails cut at 3.5 σ)."""
+    from scipy.special import ndtri
+
+    q = ndtri((np.arange(1 << GAUSS_BITS) + 0.5) / (1 << GAUSS_BITS))
+    out: np.ndarray = q / np.sqrt(np.mean(q * q))
+    return out
+
+
+@kernel
+def normals5(rng: np.ndarray, table: np.ndarray) -> tuple[float, float, float, float, float]:
+    """Five independent standard normal numbers from one 64-bit draw and `gauss_table`."""
+    z = next_word(rng)
+    return (table[int((z >> _GAUSS_SHIFTS[0]) & _GAUSS_MASK)],
+            table[int((z >> _GAUSS_SHIFTS[1]) & _GAUSS_MASK)],
+            table[int((z >> _GAUSS_SHIFTS[2]) & _GAUSS_MASK)],
+            table[int((z >> _GAUSS_SHIFTS[3]) & _GAUSS_MASK)],
+            table[int((z >> _GAUSS_SHIFTS[4]) & _GAUSS_MASK)])
 
 
 @kernel
@@ -99,36 +126,40 @@ def adc(u: float, sens: np.ndarray) -> float:
     top = sens[ADC_MAX_COUNT]
     counts = math.floor(u / sens[ADC_LSB] + 0.5)
     counts = min(max(counts, -top), top - 1.0)
-    return counts * sens[ADC_LSB]
+    volts: float = counts * sens[ADC_LSB]
+    return volts
 
 
 @kernel
-def measure_force(force: float, t: float, sens: np.ndarray, rng: np.ndarray) -> float:
-    """Load-cell force as the ADC reports it [N] (module docstring)."""
+def measure_force(force: float, t: float, w: float, sens: np.ndarray) -> float:
+    """Load-cell force as the ADC reports it [N], w a standard normal draw (module docstring)."""
     k = sens[LC_V_PER_N]
-    u = k * force + sens[LC_NOISE_N] * k * normal(rng)
-    u += sens[MAINS_N] * k * math.sin(2.0 * math.pi * sens[MAINS_HZ] * t)
-    return adc(u, sens) / k
+    u = k * (force + sens[LC_NOISE_N] * w
+             + sens[MAINS_N] * math.sin(2.0 * math.pi * sens[MAINS_HZ] * t))
+    newtons: float = adc(u, sens) / k
+    return newtons
 
 
 @kernel
-def measure_displacement(x: float, sens: np.ndarray, rng: np.ndarray) -> float:
+def measure_displacement(x: float, w: float, sens: np.ndarray) -> float:
     """Displacement transducer reading [m] of a deviation x from mid-travel."""
     span = sens[TR_RANGE]
     exc = sens[TR_EXC]
-    u = (x + 0.5 * span) / span * exc + sens[TR_NOISE] * exc / span * normal(rng)
+    u = (x + 0.5 * span + sens[TR_NOISE] * w) * (exc / span)
     u = min(max(u, 0.0), exc)
-    return adc(u, sens) * span / exc - 0.5 * span
+    metres: float = adc(u, sens) * (span / exc) - 0.5 * span
+    return metres
 
 
 @kernel
-def measure_acceleration(a: float, sens: np.ndarray, rng: np.ndarray) -> float:
+def measure_acceleration(a: float, w: float, sens: np.ndarray) -> float:
     """Accelerometer reading [m/s²] of the dynamic acceleration a, clipped to its range."""
     s = sens[ACC_SENS]
     top = s * sens[ACC_RANGE]
-    u = s * a + sens[ACC_NOISE] * s * normal(rng)
+    u = s * (a + sens[ACC_NOISE] * w)
     u = min(max(u, -top), top)
-    return adc(u, sens) / s
+    reading: float = adc(u, sens) / s
+    return reading
 
 
 def butterworth_coefficients(cutoff_hz: float | None, rate_hz: float) -> np.ndarray:
@@ -152,7 +183,7 @@ def lowpass(u: float, coef: np.ndarray, state: np.ndarray) -> float:
     """One sample through the biquad ``coef`` (direct form II transposed, ``state`` of 2)."""
     if coef[0] == 0.0:
         return u
-    y = coef[1] * u + state[0]
+    y: float = coef[1] * u + state[0]
     state[0] = coef[2] * u - coef[4] * y + state[1]
     state[1] = coef[3] * u - coef[5] * y
     return y

@@ -26,9 +26,16 @@ from sim.errors import DivergenceError, ParameterError
 from sim.metrics import TRACE_COLUMNS, Tracking, compute_metrics
 from sim.params import RigConfig
 from sim.pid import N_PID_STATE, PidGains, change_gains, gains_vector
-from sim.plant import PLANT_LINEAR, PLANT_NONLINEAR, N_STATE, coil_vector, mechanics_vector
+from sim.plant import N_STATE, PLANT_LINEAR, PLANT_NONLINEAR, coil_vector, mechanics_vector
+from sim.road import ZERO_PROGRAM
 from sim.scenario import Scenario
-from sim.sensors import butterworth_coefficients, new_rng, prime_lowpass, sensor_vector
+from sim.sensors import (
+    butterworth_coefficients,
+    gauss_table,
+    new_rng,
+    prime_lowpass,
+    sensor_vector,
+)
 
 EXTRA_COLUMNS = ("zsusp_meas", "zt_meas", "acc_s_meas", "acc_u_meas")
 COLUMNS = (*TRACE_COLUMNS, *EXTRA_COLUMNS)
@@ -50,7 +57,7 @@ DIVERGENCE_REASONS = {
     k.DIVERGE_VELOCITY: f"a velocity exceeds {k.DIVERGE_VELOCITY_MPS:g} m/s",
     k.DIVERGE_CURRENT: f"the coil current exceeds {k.DIVERGE_CURRENT_A:g} A",
 }
-CHUNK_TICKS = 65536
+_GAUSS = gauss_table()
 
 
 def linear_block(rig: RigConfig) -> np.ndarray:
@@ -114,10 +121,7 @@ class Simulator:
         self._ctrl_kind = ctrl.code
         clip = s.actuator.force_limit_N or 0.0
         self._ctrl = ctrl.vector(self.rig.mechanics, clip)
-        if ctrl.reference is not None:
-            ref = ctrl.reference.compile()
-        else:
-            from sim.road import ZERO_PROGRAM as ref
+        ref = ctrl.reference.compile() if ctrl.reference is not None else ZERO_PROGRAM
         self._ref = (ref.kind_code, ref.par, ref.table)
         vmax = self.rig.actuator.supply_voltage_V
         self._force_gains = gains_vector(s.actuator.force_pid, self.period, 1.0, vmax)
@@ -132,6 +136,7 @@ class Simulator:
         self._x = np.zeros(N_STATE)
         self._mem = np.zeros(k.N_MEM)
         self._rng = new_rng(s.seed)
+        self._gauss = _GAUSS
 
     # -- stepping -------------------------------------------------------------------------
 
@@ -146,16 +151,20 @@ class Simulator:
 
     def advance(self, n: int) -> np.ndarray:
         """Up to n ticks (fewer at the end of the run); their rows, shape (m, len(COLUMNS))."""
-        n = min(n, self.ticks - self.tick) if not self.done else 0
-        out = np.empty((max(n, 0), k.N_COLUMNS))
-        if n <= 0:
-            return out
+        n = max(0, min(n, self.ticks - self.tick)) if not self.done else 0
+        out = np.empty((n, k.N_COLUMNS))
+        return out[: self._advance_into(out)]
+
+    def _advance_into(self, out: np.ndarray) -> int:
+        """Run len(out) ticks into the rows of out; the number of rows written."""
+        if len(out) == 0:
+            return 0
         status, rows = k.advance(
-            n, self.tick, self.period, self.substeps, self._plant, self._mech, self._lin,
-            self._coil_on, self._coil, self._sens, self._lim, *self._road, self._ctrl_kind,
-            self._ctrl, *self._ref, self._force_gains, self._force_pid, self._position_gains,
-            self._position_pid, self._filt_coef, self._filt_state, self._x, self._mem,
-            self._rng, out,
+            len(out), self.tick, self.period, self.substeps, self._plant, self._mech,
+            self._lin, self._coil_on, self._coil, self._sens, self._lim, *self._road,
+            self._ctrl_kind, self._ctrl, *self._ref, self._force_gains, self._force_pid,
+            self._position_gains, self._position_pid, self._filt_coef, self._filt_state,
+            self._x, self._mem, self._rng, self._gauss, out,
         )
         self.tick += rows
         if status == k.STATUS_TRIPPED:
@@ -167,17 +176,16 @@ class Simulator:
             self._divergence = DivergenceError(t, self.tick - 1, DIVERGENCE_REASONS[code])
         elif self.tick >= self.ticks:
             self.status = "finished"
-        return out[:rows]
+        return int(rows)
 
     def run(self) -> Trace:
-        """All remaining ticks. Raises DivergenceError if the state diverges."""
-        parts = []
-        while not self.done:
-            parts.append(self.advance(CHUNK_TICKS))
+        """All remaining ticks, into one preallocated block. Raises DivergenceError if the
+        state diverges."""
+        out = np.empty((0 if self.done else self.ticks - self.tick, k.N_COLUMNS))
+        rows = self._advance_into(out)
         if self._divergence is not None:
             raise self._divergence
-        data = np.concatenate(parts) if parts else np.empty((0, k.N_COLUMNS))
-        return Trace(data=data, rate_hz=self.scenario.control_rate_hz,
+        return Trace(data=out[:rows], rate_hz=self.scenario.control_rate_hz,
                      airborne_s=self.airborne_s, status=self.status, trip=self._trip,
                      events=list(self.events))
 

@@ -29,7 +29,8 @@ def test_static_deflections_are_m_g_over_k() -> None:
 @pytest.mark.parametrize(
     ("values", "message"),
     [
-        ({"rig": {"sprung_mass_kg": -3.0}}, r"rig\.sprung_mass_kg: must be > 0 and <= 10000, got -3"),
+        ({"rig": {"sprung_mass_kg": -3.0}},
+         r"rig\.sprung_mass_kg: must be > 0 and <= 10000, got -3"),
         ({"rig": {"sprung_mass_kg": "heavy"}}, r"rig\.sprung_mass_kg: must be a number"),
         ({"rig": {"tire_liftoff": 1}}, r"rig\.tire_liftoff: must be true or false"),
         ({"rig": {"spring": 1.0}}, r"rig\.spring: is not a known field"),

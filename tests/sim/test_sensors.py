@@ -9,12 +9,13 @@ from sim.params import Sensors
 from sim.sensors import (
     adc,
     butterworth_coefficients,
+    gauss_table,
     lowpass,
     measure_acceleration,
     measure_displacement,
     measure_force,
     new_rng,
-    normal,
+    normals5,
     prime_lowpass,
     sensor_vector,
     uniform,
@@ -43,19 +44,26 @@ def test_adc_rounds_to_the_nearest_code_and_clips() -> None:
 
 def test_quiet_load_cell_reads_the_force_to_within_half_a_count() -> None:
     v = sensor_vector(QUIET)
-    rng = new_rng(1)
     half_count_N = 0.5 * QUIET.adc_lsb_V / QUIET.load_cell_V_per_N  # ≈ 0.057 N
     for f in np.linspace(-300.0, 300.0, 101):
-        assert abs(measure_force(f, 0.0, v, rng) - f) <= half_count_N + 1e-12
+        assert abs(measure_force(f, 0.0, 1.0, v) - f) <= half_count_N + 1e-12
 
 
 def test_generator_is_reproducible_and_normal() -> None:
+    table = gauss_table()
     a, b = new_rng(7), new_rng(7)
-    xs = np.array([normal(a) for _ in range(20000)])
-    ys = np.array([normal(b) for _ in range(20000)])
+    xs = np.array([normals5(a, table) for _ in range(8000)])
+    ys = np.array([normals5(b, table) for _ in range(8000)])
     assert np.array_equal(xs, ys)
-    assert abs(xs.mean()) < 0.03
-    assert xs.std() == pytest.approx(1.0, rel=0.03)
+    assert abs(xs.mean()) < 0.02
+    assert xs.std() == pytest.approx(1.0, rel=0.02)
+    # the five values of one draw are uncorrelated with each other and with the next draw
+    corr = np.corrcoef(np.column_stack([xs[:-1], xs[1:]]).T)
+    assert np.max(np.abs(corr - np.eye(10))) < 0.05
+    # the table is a normal distribution: unit variance, symmetric, 3.5 sigma tails
+    assert np.mean(table**2) == pytest.approx(1.0)
+    assert table[0] == pytest.approx(-table[-1])
+    assert 3.3 < table[-1] < 3.7
     us = np.array([uniform(new_rng(s)) for s in range(2000)])
     assert us.min() > 0.0
     assert us.max() < 1.0
@@ -66,12 +74,12 @@ def test_load_cell_noise_and_mains_pickup_have_their_set_levels() -> None:
     rate = 1000.0
     t = np.arange(20000) / rate
     noisy = Sensors(load_cell_noise_N=0.5, mains_pickup_N=0.0)
-    v, rng = sensor_vector(noisy), new_rng(3)
-    e = np.array([measure_force(10.0, ti, v, rng) for ti in t]) - 10.0
+    v, rng, table = sensor_vector(noisy), new_rng(3), gauss_table()
+    e = np.array([measure_force(10.0, ti, normals5(rng, table)[0], v) for ti in t]) - 10.0
     assert e.std() == pytest.approx(0.5, rel=0.05)
     mains = Sensors(load_cell_noise_N=0.0, mains_pickup_N=2.0, mains_frequency_hz=60.0)
     v = sensor_vector(mains)
-    e = np.array([measure_force(0.0, ti, v, rng) for ti in t])
+    e = np.array([measure_force(0.0, ti, normals5(rng, table)[0], v) for ti in t])
     spectrum = np.abs(np.fft.rfft(e)) * 2 / len(e)
     freqs = np.fft.rfftfreq(len(e), 1 / rate)
     assert freqs[np.argmax(spectrum)] == pytest.approx(60.0)
@@ -79,12 +87,14 @@ def test_load_cell_noise_and_mains_pickup_have_their_set_levels() -> None:
 
 
 def test_transducer_and_accelerometer_clip_at_their_ranges() -> None:
-    v, rng = sensor_vector(QUIET), new_rng(0)
-    assert measure_displacement(0.01, v, rng) == pytest.approx(0.01, abs=5e-6)
-    assert measure_displacement(0.2, v, rng) == pytest.approx(0.0375, abs=5e-6)
-    assert measure_displacement(-0.2, v, rng) == pytest.approx(-0.0375, abs=5e-6)
-    assert measure_acceleration(5.0, v, rng) == pytest.approx(5.0, abs=2e-3)
-    assert measure_acceleration(100.0, v, rng) == pytest.approx(19.62, abs=2e-3)
+    v = sensor_vector(QUIET)
+    assert measure_displacement(0.01, 1.0, v) == pytest.approx(0.01, abs=5e-6)
+    assert measure_displacement(0.2, 1.0, v) == pytest.approx(0.0375, abs=5e-6)
+    assert measure_displacement(-0.2, 1.0, v) == pytest.approx(-0.0375, abs=5e-6)
+    assert measure_acceleration(5.0, 1.0, v) == pytest.approx(5.0, abs=2e-3)
+    assert measure_acceleration(100.0, 1.0, v) == pytest.approx(19.62, abs=2e-3)
+    noisy = sensor_vector(Sensors(transducer_noise_m=1e-3))
+    assert measure_displacement(0.01, 2.0, noisy) == pytest.approx(0.012, abs=5e-6)
 
 
 def test_butterworth_halves_power_at_the_corner_and_primes_without_transient() -> None:

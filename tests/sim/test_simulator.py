@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -64,7 +65,7 @@ def reference(sc: Any, edges: list[float], K: np.ndarray | None = None) -> np.nd
     rows = np.zeros((len(t), 4))
     if K is None:
         points = [0.0, *[e for e in edges if 0 < e < t[-1]], t[-1] + sc.period_s]
-        for a, b in zip(points[:-1], points[1:], strict=True):
+        for a, b in itertools.pairwise(points):
             sol = solve_ivp(rig_rhs(m, vr), (a, b), x, method="DOP853", rtol=1e-10,
                             atol=1e-12, dense_output=True)
             inside = (t >= a) & (t < b)
@@ -100,8 +101,17 @@ def test_fixed_step_run_is_within_half_a_percent_of_peak_of_dop853(
     trace = sim.run()
     K = sim._ctrl[0:4].copy() if controller == "lqr" else None
     ref = reference(sc, edges, K)
-    ours = np.column_stack([trace.column(c) for c in ("zsusp", "vs", "zt", "vu")])
-    for i, name in enumerate(("zsusp", "vs", "zt", "vu")):
+    m = Mechanics()
+    t = trace.column("t")
+    acc = np.array([
+        rig_rhs(m, lambda tt: float(sc.road.evaluate(np.array([tt]))[1][0]),
+                0.0 if K is None else -float(K @ x))(ti, x)[1]
+        for ti, x in zip(t, ref, strict=True)
+    ])
+    ref = np.column_stack([ref, acc])
+    names = ("zsusp", "vs", "zt", "vu", "acc_s")
+    ours = np.column_stack([trace.column(c) for c in names])
+    for i, name in enumerate(names):
         peak = np.max(np.abs(ref[:, i]))
         err = np.max(np.abs(ours[:, i] - ref[:, i]))
         assert err <= 0.005 * peak, f"{label} {controller} {name}: {err / peak:.2%} of peak"
