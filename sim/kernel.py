@@ -79,7 +79,14 @@ N_COLUMNS = 22
 
 @kernel
 def _divergence(x: np.ndarray) -> int:
-    """0 while x is finite and inside the model's physical bounds, else a DIVERGE_ code."""
+    """0 while x is finite and inside the model's physical bounds, else a DIVERGE_ code.
+
+    The comparisons are false for NaN, so one test catches non-finite states too.
+    """
+    if (abs(x[0]) <= DIVERGE_DISPLACEMENT_M and abs(x[2]) <= DIVERGE_DISPLACEMENT_M
+            and abs(x[1]) <= DIVERGE_VELOCITY_MPS and abs(x[3]) <= DIVERGE_VELOCITY_MPS
+            and abs(x[4]) <= DIVERGE_CURRENT_A):
+        return 0
     for q in range(N_STATE):
         if not math.isfinite(x[q]):
             return DIVERGE_NONFINITE
@@ -87,9 +94,7 @@ def _divergence(x: np.ndarray) -> int:
         return DIVERGE_DISPLACEMENT
     if abs(x[1]) > DIVERGE_VELOCITY_MPS or abs(x[3]) > DIVERGE_VELOCITY_MPS:
         return DIVERGE_VELOCITY
-    if abs(x[4]) > DIVERGE_CURRENT_A:
-        return DIVERGE_CURRENT
-    return 0
+    return DIVERGE_CURRENT
 
 
 @kernel

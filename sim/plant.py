@@ -101,6 +101,32 @@ def rail_friction(v: float, coulomb: float, half_slope: float, drag: float) -> f
 
 
 Derivative = tuple[float, float, float, float, float]
+MechDerivative = tuple[float, float, float, float]
+
+
+@kernel
+def mechanics_rate(
+    zsusp: float, vs: float, zt: float, vu: float, road_velocity: float, fa: float,
+    plant: int, mech: np.ndarray, lin: np.ndarray,
+) -> MechDerivative:
+    """d/dt [zsusp, żs, zt, żu] for the actuator force fa [N] (module docstring)."""
+    if plant == PLANT_LINEAR:
+        d0 = lin[0, 0] * zsusp + lin[0, 1] * vs + lin[0, 2] * zt + lin[0, 3] * vu
+        d1 = lin[1, 0] * zsusp + lin[1, 1] * vs + lin[1, 2] * zt + lin[1, 3] * vu
+        d2 = lin[2, 0] * zsusp + lin[2, 1] * vs + lin[2, 2] * zt + lin[2, 3] * vu
+        d3 = lin[3, 0] * zsusp + lin[3, 1] * vs + lin[3, 2] * zt + lin[3, 3] * vu
+        d0 += lin[0, 4] * fa + lin[0, 5] * road_velocity
+        d1 += lin[1, 4] * fa + lin[1, 5] * road_velocity
+        d2 += lin[2, 4] * fa + lin[2, 5] * road_velocity
+        d3 += lin[3, 4] * fa + lin[3, 5] * road_velocity
+        return d0, d1, d2, d3
+    spring = mech[KS] * zsusp
+    fd = damper_force(vu - vs, mech)
+    ff2 = rail_friction(vs, mech[FS_C], mech[FS_HALF_A], mech[FS_D])
+    ff1 = rail_friction(vu, mech[FU_C], mech[FU_HALF_A], mech[FU_D])
+    ft = tire_force(zt, mech)
+    return (vu - vs, (spring + fd - ff2 + fa) * mech[INV_MS], road_velocity - vu,
+            (-spring - fd - ff1 + ft - fa) * mech[INV_MU])
 
 
 @kernel
@@ -123,25 +149,7 @@ def derivatives(
     """
     zsusp, vs, zt, vu, i = x
     fa = coil[KF] * i if coil_on else force
-    if plant == PLANT_LINEAR:
-        d0 = lin[0, 0] * zsusp + lin[0, 1] * vs + lin[0, 2] * zt + lin[0, 3] * vu
-        d1 = lin[1, 0] * zsusp + lin[1, 1] * vs + lin[1, 2] * zt + lin[1, 3] * vu
-        d2 = lin[2, 0] * zsusp + lin[2, 1] * vs + lin[2, 2] * zt + lin[2, 3] * vu
-        d3 = lin[3, 0] * zsusp + lin[3, 1] * vs + lin[3, 2] * zt + lin[3, 3] * vu
-        d0 += lin[0, 4] * fa + lin[0, 5] * road_velocity
-        d1 += lin[1, 4] * fa + lin[1, 5] * road_velocity
-        d2 += lin[2, 4] * fa + lin[2, 5] * road_velocity
-        d3 += lin[3, 4] * fa + lin[3, 5] * road_velocity
-    else:
-        spring = mech[KS] * zsusp
-        fd = damper_force(vu - vs, mech)
-        ff2 = rail_friction(vs, mech[FS_C], mech[FS_HALF_A], mech[FS_D])
-        ff1 = rail_friction(vu, mech[FU_C], mech[FU_HALF_A], mech[FU_D])
-        ft = tire_force(zt, mech)
-        d0 = vu - vs
-        d1 = (spring + fd - ff2 + fa) * mech[INV_MS]
-        d2 = road_velocity - vu
-        d3 = (-spring - fd - ff1 + ft - fa) * mech[INV_MU]
+    d0, d1, d2, d3 = mechanics_rate(zsusp, vs, zt, vu, road_velocity, fa, plant, mech, lin)
     d4 = (voltage - coil[RES] * i - coil[KE] * (vs - vu)) * coil[INV_IND] if coil_on else 0.0
     return d0, d1, d2, d3, d4
 
@@ -166,19 +174,32 @@ def rk4_step(
     """Advance x (array of N_STATE) in place from t to t + h by one classical RK4 step.
 
     ``k1`` = f(x, t) is given (the tick computes it anyway for the trace). The road velocity
-    is evaluated at t + h/2 and t + h; the force or voltage is held (zero-order hold).
+    is evaluated at t + h/2 and t + h; the force or voltage is held (zero-order hold). Without
+    the coil only the four mechanical states are integrated (the current stays 0).
     """
     x0, x1, x2, x3, x4 = x[0], x[1], x[2], x[3], x[4]
     v2 = rate_at(road_kind, road_par, road_table, t + 0.5 * h)
     v4 = rate_at(road_kind, road_par, road_table, t + h)
     a = 0.5 * h
+    b = h / 6.0
+    if not coil_on:
+        m2 = mechanics_rate(x0 + a * k1[0], x1 + a * k1[1], x2 + a * k1[2], x3 + a * k1[3],
+                            v2, force, plant, mech, lin)
+        m3 = mechanics_rate(x0 + a * m2[0], x1 + a * m2[1], x2 + a * m2[2], x3 + a * m2[3],
+                            v2, force, plant, mech, lin)
+        m4 = mechanics_rate(x0 + h * m3[0], x1 + h * m3[1], x2 + h * m3[2], x3 + h * m3[3],
+                            v4, force, plant, mech, lin)
+        x[0] = x0 + b * (k1[0] + 2.0 * m2[0] + 2.0 * m3[0] + m4[0])
+        x[1] = x1 + b * (k1[1] + 2.0 * m2[1] + 2.0 * m3[1] + m4[1])
+        x[2] = x2 + b * (k1[2] + 2.0 * m2[2] + 2.0 * m3[2] + m4[2])
+        x[3] = x3 + b * (k1[3] + 2.0 * m2[3] + 2.0 * m3[3] + m4[3])
+        return
     k2 = derivatives((x0 + a * k1[0], x1 + a * k1[1], x2 + a * k1[2], x3 + a * k1[3],
                       x4 + a * k1[4]), v2, force, voltage, coil_on, plant, mech, lin, coil)
     k3 = derivatives((x0 + a * k2[0], x1 + a * k2[1], x2 + a * k2[2], x3 + a * k2[3],
                       x4 + a * k2[4]), v2, force, voltage, coil_on, plant, mech, lin, coil)
     k4 = derivatives((x0 + h * k3[0], x1 + h * k3[1], x2 + h * k3[2], x3 + h * k3[3],
                       x4 + h * k3[4]), v4, force, voltage, coil_on, plant, mech, lin, coil)
-    b = h / 6.0
     x[0] = x0 + b * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
     x[1] = x1 + b * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
     x[2] = x2 + b * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
