@@ -6,11 +6,13 @@
 Prints medians of repeated runs and the ratio to the reference measured here and now (the
 machines are shared and noisy: compare ratios, not absolute times):
 
-1. one 10 s nonlinear bump test at 1 kHz control (passive), ours (`Simulator.run`, the whole
-   trace of every channel at every tick) against solve_ivp RK45 (rtol 1e-6, atol 1e-9) on
-   the same equations with output at the same ticks, split at the bump's edges so that it
-   cannot step over the 15 ms bump; both checked against DOP853 (rtol 1e-10) within 0.5 % of
-   peak;
+1. one 10 s nonlinear bump test at 1 kHz control, ours (`Simulator.run`, the whole trace of
+   every channel at every tick) against solve_ivp RK45 (rtol 1e-6, atol 1e-9) on the same
+   equations with output at the same ticks, split at the bump's edges so that it cannot step
+   over the 15 ms bump; both checked against DOP853 (rtol 1e-10) within 0.5 % of peak:
+   a. with the ideal LQR (ride-moderate) at 1 kHz: the force is held over each tick, so
+      solve_ivp restarts at every tick with the held force (the same test exactly);
+   b. passive: no control, solve_ivp integrates each piece in one call;
 2. a sweep of 1000 nonlinear sine tests (2 mm, 0.5-30 Hz, 5 s each) through `run_batch` on
    every core, metrics included, against looping solve_ivp over the same tests (with
    --quick, 100 evenly spaced ones, scaled to 1000);
@@ -59,6 +61,21 @@ def rig_rhs(road_velocity: Callable[[float], float]) -> Callable[[float, Any], l
     return f
 
 
+def rig_rhs_forced(road_velocity: Callable[[float], float]
+                   ) -> Callable[[float, Any, float], list[float]]:
+    """The same right-hand side with an actuator force Fa [N] (SPEC 1.3, sign of eq 3.5)."""
+    ms, mu = M.sprung_mass_kg, M.unsprung_mass_kg
+    passive = rig_rhs(road_velocity)
+
+    def f(t: float, x: Any, force: float) -> list[float]:
+        d = passive(t, x)
+        d[1] += force / ms
+        d[3] -= force / mu
+        return d
+
+    return f
+
+
 def bump_velocity(t: float) -> float:
     h, length, v, t0 = 0.02, 0.30, 20.0, 0.5
     if t0 <= t <= t0 + length / v:
@@ -93,34 +110,64 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_bump(repeats: int) -> None:
-    sc = scenario_from_mapping({"name": "bench-bump", "road": BUMP, "duration_s": 10.0,
-                                "control_rate_hz": 1000})
-    t = np.arange(sc.ticks) * sc.period_s
-    Simulator(sc).run()  # compile or load the cached machine code first
+def solve_held(f: Callable[[float, Any, float], list[float]], t: np.ndarray, K: np.ndarray,
+               method: str, rtol: float, atol: float) -> np.ndarray:
+    """States at the ticks with the force −K·x(t_k) held over [t_k, t_k+1), tick by tick."""
+    x = np.zeros(4)
+    rows = np.zeros((len(t), 4))
+    period = float(t[1] - t[0])
+    for i, ti in enumerate(t):
+        rows[i] = x
+        force = -float(K @ x)
+        sol = solve_ivp(lambda tt, xx, u=force: f(tt, xx, u), (float(ti), float(ti) + period),
+                        x, method=method, rtol=rtol, atol=atol)
+        x = sol.y[:, -1]
+    return rows
 
-    ours = median_time(lambda: Simulator(sc).run(), repeats)
-    f = rig_rhs(bump_velocity)
-    edges = [0.5, 0.515]
-    ref = median_time(lambda: solve_split(f, t, edges, "RK45", 1e-6, 1e-9), max(3, repeats // 4))
 
-    trace = Simulator(sc).run()
-    mine = np.column_stack([trace.data[:, COLUMNS.index(c)] for c in ("zsusp", "vs", "zt", "vu")])
-    rk45, _ = solve_split(f, t, edges, "RK45", 1e-6, 1e-9)
-    exact, _ = solve_split(f, t, edges, "DOP853", 1e-10, 1e-12)
+def _errors(mine: np.ndarray, ref: np.ndarray, exact: np.ndarray) -> str:
     peak = np.max(np.abs(exact), axis=0)
-    err_ours = np.max(np.abs(mine - exact), axis=0) / peak
-    err_ref = np.max(np.abs(rk45 - exact), axis=0) / peak
-    print("1. 10 s nonlinear bump test, 1 kHz control, passive "
-          f"({sc.ticks} ticks, {sc.substeps} RK4 step(s) per tick)")
-    print(f"   ours (Simulator.run, {len(COLUMNS)} channels): {ours * 1e3:8.2f} ms median of "
-          f"{repeats}  = {ours / (sc.ticks * sc.substeps) * 1e6:.3f} µs per RK4 step, "
-          "all else included")
-    print(f"   solve_ivp RK45 rtol 1e-6:             {ref * 1e3:8.2f} ms")
-    print(f"   ratio: {ref / ours:6.1f}x faster (goal >= 30x)")
-    print(f"   error vs DOP853 rtol 1e-10, % of peak [zsusp, vs, zt, vu]: ours "
-          f"{np.round(err_ours * 100, 4).tolist()}, RK45 {np.round(err_ref * 100, 4).tolist()}"
-          " (goal <= 0.5)")
+    ours = np.round(np.max(np.abs(mine - exact), axis=0) / peak * 100, 4).tolist()
+    theirs = np.round(np.max(np.abs(ref - exact), axis=0) / peak * 100, 4).tolist()
+    return (f"   error vs DOP853 rtol 1e-10, % of peak [zsusp, vs, zt, vu]: ours {ours}, "
+            f"RK45 {theirs} (goal <= 0.5)")
+
+
+def _states(trace_data: np.ndarray) -> np.ndarray:
+    return np.column_stack([trace_data[:, COLUMNS.index(c)] for c in ("zsusp", "vs", "zt", "vu")])
+
+
+def bench_bump(repeats: int) -> None:
+    edges = [0.5, 0.515]
+    for label, controller in (("a. ideal LQR ride-moderate", {"kind": "lqr",
+                                                              "weights": "ride-moderate"}),
+                              ("b. passive", {"kind": "passive"})):
+        sc = scenario_from_mapping({"name": "bench-bump", "road": BUMP, "duration_s": 10.0,
+                                    "control_rate_hz": 1000, "controller": controller})
+        t = np.arange(sc.ticks) * sc.period_s
+        sim = Simulator(sc)
+        mine = _states(sim.run().data)  # also compiles or loads the cached machine code
+        ours = median_time(lambda: Simulator(sc).run(), repeats)
+        if controller["kind"] == "lqr":
+            K = sim.gain
+            held = rig_rhs_forced(bump_velocity)
+            ref = median_time(lambda: solve_held(held, t, K, "RK45", 1e-6, 1e-9), 3)
+            rk45 = solve_held(held, t, K, "RK45", 1e-6, 1e-9)
+            exact = solve_held(held, t, K, "DOP853", 1e-10, 1e-12)
+            how = "restarted at every tick with the held force"
+        else:
+            f = rig_rhs(bump_velocity)
+            ref = median_time(lambda: solve_split(f, t, edges, "RK45", 1e-6, 1e-9), 5)
+            rk45, _ = solve_split(f, t, edges, "RK45", 1e-6, 1e-9)
+            exact, _ = solve_split(f, t, edges, "DOP853", 1e-10, 1e-12)
+            how = "three pieces split at the bump's edges"
+        print(f"1{label}: 10 s nonlinear bump test at 1 kHz ({sc.ticks} ticks, "
+              f"{sc.substeps} RK4 step(s) per tick)")
+        print(f"   ours (Simulator.run, {len(COLUMNS)} channels): {ours * 1e3:9.2f} ms median "
+              f"of {repeats} = {ours / sc.ticks * 1e6:.3f} µs per tick, all included")
+        print(f"   solve_ivp RK45 rtol 1e-6 ({how}): {ref * 1e3:9.2f} ms")
+        print(f"   ratio: {ref / ours:7.1f}x faster (goal >= 30x)")
+        print(_errors(mine, rk45, exact))
 
 
 def sine_velocity(freq: float) -> Callable[[float], float]:

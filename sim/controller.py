@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -70,10 +71,8 @@ class Controller:
             return np.zeros(4)
         if self.K is not None:
             return np.array(self.K, dtype=float)
-        from sim.linear import design_model
-
         assert self.weights is not None  # set by from_mapping for every lqr controller
-        return np.asarray(design_lqr(design_model(mech), self.weights).K, dtype=float)
+        return np.array(lqr_gain(mech, self.weights), dtype=float)
 
     def vector(self, mech: Mechanics, force_clip_N: float) -> np.ndarray:
         """[K (4), c_sky, ideal force clip] for the compiled tick."""
@@ -104,6 +103,15 @@ class Controller:
             key = "reference" if self.kind == "force_pid" else "voltage"
             out[key] = self.reference.to_mapping()
         return out
+
+
+@functools.lru_cache(maxsize=256)
+def lqr_gain(mech: Mechanics, weights: LqrWeights) -> tuple[float, ...]:
+    """K of the LQR design for this rig and these weights, solved once and remembered (a
+    sweep or a live loop asks for the same design many times)."""
+    from sim.linear import design_model
+
+    return tuple(float(g) for g in design_lqr(design_model(mech), weights).K)
 
 
 def controller_from_mapping(values: Mapping[str, Any], duration_s: float) -> Controller:

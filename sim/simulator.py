@@ -138,6 +138,11 @@ class Simulator:
         self._rng = new_rng(s.seed)
         self._gauss = _GAUSS
 
+    @property
+    def gain(self) -> np.ndarray:
+        """The state-feedback gain K the controller applies now (zeros if it has none)."""
+        return self._ctrl[0:4].copy()
+
     # -- stepping -------------------------------------------------------------------------
 
     @property

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from sim.errors import DivergenceError, ParameterError
@@ -99,7 +101,7 @@ def test_fixed_step_run_is_within_half_a_percent_of_peak_of_dop853(
     sc = scenario(road, duration, controller=ctrl)
     sim = Simulator(sc)
     trace = sim.run()
-    K = sim._ctrl[0:4].copy() if controller == "lqr" else None
+    K = sim.gain if controller == "lqr" else None
     ref = reference(sc, edges, K)
     m = Mechanics()
     t = trace.column("t")
@@ -143,13 +145,27 @@ def energy(trace: Any, m: Mechanics) -> np.ndarray:
                   + m.tire_stiffness_N_per_m * trace.column("zt") ** 2)
 
 
-@pytest.mark.parametrize("plant", ["nonlinear", "linear"])
-def test_a_flat_road_never_adds_energy_to_the_passive_rig(plant: str) -> None:
-    sim = Simulator(scenario(FLAT, 3.0, plant=plant))
+@settings(max_examples=30, deadline=None)
+@given(
+    plant=st.sampled_from(["nonlinear", "linear"]),
+    zsusp=st.floats(-0.03, 0.03), vs=st.floats(-1.0, 1.0), zt=st.floats(-0.005, 0.005),
+    vu=st.floats(-1.0, 1.0),
+)
+def test_a_flat_road_never_adds_energy_to_the_passive_rig(
+    plant: str, zsusp: float, vs: float, zt: float, vu: float
+) -> None:
+    sim = Simulator(scenario(FLAT, 2.0, plant=plant))
+    sim.set_initial_state([zsusp, vs, zt, vu])
+    e = energy(sim.run(), Mechanics())
+    assert np.all(np.diff(e) <= 1e-12 * max(e[0], 1e-12))
+    assert e[-1] <= e[0]
+
+
+def test_the_passive_rig_dissipates_a_release_from_a_deflection() -> None:
+    sim = Simulator(scenario(FLAT, 3.0))
     sim.set_initial_state([0.01, -0.3, 0.002, 0.5])
     e = energy(sim.run(), Mechanics())
     assert e[0] > 0.5
-    assert np.all(np.diff(e) <= 1e-12 * e[0])
     assert e[-1] < 0.01 * e[0]
 
 
