@@ -147,17 +147,17 @@ def bench_bump(repeats: int) -> None:
         t = np.arange(sc.ticks) * sc.period_s
         sim = Simulator(sc)
         mine = _states(sim.run().data)  # also compiles or loads the cached machine code
-        ours = median_time(lambda: Simulator(sc).run(), repeats)
+        ours = median_time(lambda sc=sc: Simulator(sc).run(), repeats)
         if controller["kind"] == "lqr":
             K = sim.gain
             held = rig_rhs_forced(bump_velocity)
-            ref = median_time(lambda: solve_held(held, t, K, "RK45", 1e-6, 1e-9), 3)
+            ref = median_time(lambda h=held, t=t, K=K: solve_held(h, t, K, "RK45", 1e-6, 1e-9), 3)
             rk45 = solve_held(held, t, K, "RK45", 1e-6, 1e-9)
             exact = solve_held(held, t, K, "DOP853", 1e-10, 1e-12)
             how = "restarted at every tick with the held force"
         else:
             f = rig_rhs(bump_velocity)
-            ref = median_time(lambda: solve_split(f, t, edges, "RK45", 1e-6, 1e-9), 5)
+            ref = median_time(lambda f=f, t=t: solve_split(f, t, edges, "RK45", 1e-6, 1e-9), 5)
             rk45, _ = solve_split(f, t, edges, "RK45", 1e-6, 1e-9)
             exact, _ = solve_split(f, t, edges, "DOP853", 1e-10, 1e-12)
             how = "three pieces split at the bump's edges"

@@ -32,16 +32,18 @@ def number(
     hi_open: bool = False,
 ) -> float:
     """Return ``value`` as a finite float inside [lo, hi] (or the open variants), else raise."""
-    accepted = _describe_range(lo, hi, lo_open, hi_open)
     if isinstance(value, bool) or not isinstance(value, int | float):
+        accepted = _describe_range(lo, hi, lo_open, hi_open)
         raise ParameterError(field, f"must be a number ({accepted}), got {value!r}")
     x = float(value)
     if not math.isfinite(x):
+        accepted = _describe_range(lo, hi, lo_open, hi_open)
         raise ParameterError(field, f"must be finite ({accepted}), got {x!r}")
     too_low = lo is not None and (x <= lo if lo_open else x < lo)
     too_high = hi is not None and (x >= hi if hi_open else x > hi)
     if too_low or too_high:
-        raise ParameterError(field, f"must be {accepted}, got {x:g}")
+        raise ParameterError(field, f"must be {_describe_range(lo, hi, lo_open, hi_open)}, "
+                             f"got {x:g}")
     return x
 
 
