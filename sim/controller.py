@@ -154,6 +154,12 @@ def _lqr_from_mapping(values: Mapping[str, Any]) -> Controller:
     f = "controller"
     validate.no_unknown_keys(f, values, {"kind", "weights", "q_rattle", "q_tire", "r_force",
                                          "K"})
+    ways = [w for w, keys in (("K", ("K",)), ("weights", ("weights",)),
+                              ("q_rattle/q_tire/r_force", ("q_rattle", "q_tire", "r_force")))
+            if any(k in values for k in keys)]
+    if len(ways) > 1:
+        raise ParameterError(f"{f}.{ways[1].split('/')[0]}", f"give one of K, weights or "
+                             f"q_rattle/q_tire/r_force, not {' and '.join(ways)}")
     if "K" in values:
         raw = values["K"]
         if not isinstance(raw, list | tuple) or len(raw) != 4:

@@ -11,7 +11,8 @@ One tick k, at t_k = k·T (T the control period):
     force reference) or, for position PID and open loop, the coil voltage;
  3. the actuator: ideal applies f_cmd exactly (optionally clipped) over [t_k, t_(k+1)); the
     voice coil closes the force PID on the measured force and drives duty·V_supply;
- 4. limits and e-stop: past a limit the actuator goes to zero at once and the run trips;
+ 4. limits and e-stop: past a limit the actuator goes to zero at once and the run trips; an
+    e-stop or trip opens the coil's driver (its current is interrupted in that tick);
  5. the row of the trace is written (SPEC 5.1 columns, then the measured channels);
  6. the physics is integrated over the tick by `substeps` RK4 steps with the force or the
     voltage held (zero-order hold), and checked for divergence.
@@ -30,6 +31,7 @@ from sim.plant import (
     INV_MS,
     INV_MU,
     KF,
+    KT,
     N_STATE,
     PLANT_LINEAR,
     STATIC_TIRE,
@@ -195,6 +197,10 @@ def advance(
         off = mem[MEM_ESTOP] != 0.0 or mem[MEM_TRIP] != 0.0
         force = 0.0
         voltage = 0.0
+        # e-stop or trip opens the driver: the coil current is interrupted at once
+        coil_live = coil_on and not off
+        if coil_on and off:
+            x[4] = 0.0
         if coil_on:
             if off or ctrl_kind == CTRL_PASSIVE:
                 demand = 0.0
@@ -226,15 +232,18 @@ def advance(
                 force = 0.0
                 voltage = 0.0
                 duty = 0.0
-                if not coil_on:
-                    f_act = 0.0
+                f_act = 0.0
+                x[4] = 0.0
+                coil_live = False
         mem[MEM_FORCE] = force
         mem[MEM_VOLTAGE] = voltage
 
         # 5. the row: state at t_k, accelerations with the force acting from t_k. ẋ is
         # affine in the held force and voltage, so the left limit is moved, not recomputed.
-        if coil_on:
+        if coil_live:
             d = (d[0], d[1], d[2], d[3], d[4] + (voltage - old_voltage) * coil[INV_IND])
+        elif coil_on:  # the driver is open: no coil current, no force
+            d = derivatives(state_of(x), vr, 0.0, 0.0, False, plant, mech, lin, coil)
         else:
             step = force - old_force
             d = (d[0], d[1] + b1 * step, d[2], d[3] + b3 * step, d[4])
@@ -257,7 +266,7 @@ def advance(
         row[14] = x[4]
         row[15] = duty
         row[16] = ref if ctrl_kind == CTRL_POSITION_PID else math.nan
-        row[17] = tire_force(x[2], mech)
+        row[17] = tire_force(x[2], mech) if plant != PLANT_LINEAR else mech[KT] * x[2]
         row[18] = zsusp_meas
         row[19] = zt_meas
         row[20] = acc_s_meas
@@ -268,12 +277,12 @@ def advance(
         # 6. physics over [t_k, t_k+1)
         for s in range(substeps):
             ts = t + s * h
-            if tire_force(x[2], mech) <= -mech[STATIC_TIRE]:
+            if mech[KT] * x[2] <= -mech[STATIC_TIRE]:  # contact lost (or the tire would pull)
                 mem[MEM_AIRBORNE] += h
             if s > 0:
                 d = derivatives(state_of(x), rate_at(road_kind, road_par, road_table, ts),
-                                force, voltage, coil_on, plant, mech, lin, coil)
-            rk4_step(x, d, ts, h, road_kind, road_par, road_table, force, voltage, coil_on,
+                                force, voltage, coil_live, plant, mech, lin, coil)
+            rk4_step(x, d, ts, h, road_kind, road_par, road_table, force, voltage, coil_live,
                      plant, mech, lin, coil)
         code = _divergence(x)
         if code != 0:

@@ -180,7 +180,8 @@ class Actuator(_Validated):
         0.003, "H", "coil inductance L", lo=0.0, hi=10.0, lo_open=True, source="estimate"
     )
     stroke_m: float = _p(
-        0.0125, "m", "coil stroke (± from mid-travel)", lo=0.0, hi=1.0, lo_open=True,
+        0.0125, "m", "coil stroke (± from mid-travel); shown, not enforced: the travel "
+        "limit trips", lo=0.0, hi=1.0, lo_open=True,
         source="estimate",
     )
     supply_voltage_V: float = _p(
@@ -256,6 +257,12 @@ class Sensors(_Validated):
         source="estimate",
     )
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.adc_bits != int(self.adc_bits):
+            raise ParameterError("sensors.adc_bits", f"must be a whole number of bits from 1 "
+                                 f"to 32, got {self.adc_bits:g}")
+
     @property
     def amplifier_gain(self) -> float:
         """AD620: G = 1 + 49.4 kΩ/RG."""
@@ -280,7 +287,7 @@ class Limits(_Validated):
     SECTION = "limits"
 
     force_limit_N: float = _p(
-        400.0, "N", "largest actuator force (commanded or applied)", lo=0.0, hi=1e5,
+        400.0, "N", "largest applied actuator force", lo=0.0, hi=1e5,
         lo_open=True, source="estimate",
     )
     coil_voltage_limit_V: float = _p(

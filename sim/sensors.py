@@ -101,7 +101,7 @@ _GAUSS_SHIFTS = tuple(np.uint64(GAUSS_BITS * j) for j in range(5))
 def gauss_table() -> np.ndarray:
     """4096 equally likely standard-normal values: the quantiles Φ⁻¹((k + ½)/4096), scaled
     to unit variance. One 64-bit draw indexes five of them (`normals5`): white Gaussian noise
-    at a fraction of the cost of Box-Muller, ample for sensor noise (tails cut at 3.5 σ)."""
+    at a fraction of the cost of Box-Muller, ample for sensor noise (tails end near 3.7 σ)."""
     from scipy.special import ndtri
 
     q = ndtri((np.arange(1 << GAUSS_BITS) + 0.5) / (1 << GAUSS_BITS))

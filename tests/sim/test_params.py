@@ -33,6 +33,7 @@ def test_static_deflections_are_m_g_over_k() -> None:
          r"rig\.sprung_mass_kg: must be > 0 and <= 10000, got -3"),
         ({"rig": {"sprung_mass_kg": "heavy"}}, r"rig\.sprung_mass_kg: must be a number"),
         ({"rig": {"tire_liftoff": 1}}, r"rig\.tire_liftoff: must be true or false"),
+        ({"sensors": {"adc_bits": 12.5}}, r"sensors\.adc_bits: must be a whole number"),
         ({"rig": {"spring": 1.0}}, r"rig\.spring: is not a known field"),
         ({"limits": {"force_limit_N": 0.0}}, r"limits\.force_limit_N: must be > 0"),
         ({"motor": {}}, r"motor: is not a rig-file section"),

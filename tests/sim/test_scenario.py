@@ -81,3 +81,12 @@ def test_ticks_cover_the_duration_exactly(duration: float, rate: float) -> None:
     s = scenario_from_mapping({"road": road, "duration_s": duration, "control_rate_hz": rate})
     assert (s.ticks - 1) / rate <= duration + 1e-9
     assert s.ticks / rate > duration - 1e-9
+
+
+def test_an_lqr_controller_takes_one_way_of_giving_its_gain() -> None:
+    with pytest.raises(ParameterError, match=r"^controller\.weights: give one of K, weights"):
+        scenario_from_mapping({"controller": {"kind": "lqr", "K": [1, 2, 3, 4],
+                                              "weights": "ride-heavy"}})
+    with pytest.raises(ParameterError, match=r"^controller\.q_rattle: give one of"):
+        scenario_from_mapping({"controller": {"kind": "lqr", "weights": "ride-heavy",
+                                              "q_rattle": 10.0}})

@@ -240,3 +240,14 @@ def test_live_gain_change_acts_from_the_next_tick_and_is_an_event() -> None:
                                                              "derivative_filter_hz": 100.0}}
     with pytest.raises(ParameterError, match="position_pid: this test has no position loop"):
         sim.set_position_pid(PidGains(1.0, 0.0, 0.0))
+
+
+def test_estop_opens_the_coil_driver_so_the_force_is_zero_at_once() -> None:
+    sim = Simulator(scenario_from_mapping(preset("bump-lqr-actuator")))
+    sim.advance(520)  # inside the bump's response, the coil carries current
+    assert abs(sim.step()[COLUMNS.index("i_coil")]) > 0.01
+    sim.estop()
+    rows = sim.advance(50)
+    assert np.all(rows[:, COLUMNS.index("f_act")] == 0.0)
+    assert np.all(rows[:, COLUMNS.index("i_coil")] == 0.0)
+    assert np.all(rows[:, COLUMNS.index("v_coil")] == 0.0)
