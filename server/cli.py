@@ -261,17 +261,11 @@ def _output_file(path: str) -> Iterator[IO[str]]:
 
 
 def write_trace_csv(out: IO[str], data: FloatArray) -> None:
-    """Header COLUMNS (SPEC 5.1, then the measured channels), one row per tick.
+    """The trace in the one CSV format of server/tracecsv.py (SPEC 5.1), which the server's
+    CSV download also writes; rows formatted CSV_CHUNK_ROWS at a time."""
+    from server import tracecsv
 
-    Each value is the shortest text that reads back as the same float64 (Python's repr):
-    exact, and NaN as "nan". Rows are formatted CSV_CHUNK_ROWS at a time.
-    """
-    from sim.simulator import COLUMNS
-
-    out.write(",".join(COLUMNS) + "\n")
-    for start in range(0, len(data), CSV_CHUNK_ROWS):
-        rows = data[start : start + CSV_CHUNK_ROWS].tolist()
-        out.write("".join(",".join(map(repr, row)) + "\n" for row in rows))
+    tracecsv.write_trace_csv(out, data, chunk_rows=CSV_CHUNK_ROWS)
 
 
 def _scenario_mapping(args: argparse.Namespace) -> Any:

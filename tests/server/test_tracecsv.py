@@ -1,0 +1,83 @@
+"""server/tracecsv.py: the one CSV format of a trace (SPEC 5.1)."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from server import tracecsv
+from sim.simulator import COLUMNS
+
+
+def awkward_trace(n: int, seed: int = 1) -> np.ndarray:
+    """Values over the whole float64 range, with NaN, ±inf, −0.0 and the smallest subnormal."""
+    rng = np.random.default_rng(seed)
+    data = rng.standard_normal((n, len(COLUMNS))) * 10.0 ** rng.integers(-300, 300, (n, 1))
+    data[3, 4], data[9, 0], data[11, 1], data[20, 2], data[29, 5] = (
+        np.nan, np.inf, -np.inf, -0.0, 5e-324,
+    )  # fmt: skip
+    return data
+
+
+def by_definition(data: np.ndarray) -> str:
+    """SPEC 5.1 as written: the header, then each value as repr of its Python float."""
+    lines = [",".join(COLUMNS)] + [",".join(repr(float(v)) for v in row) for row in data]
+    return "\n".join(lines) + "\n"
+
+
+def test_header_is_the_simulator_columns() -> None:
+    assert tracecsv.header_line() == ",".join(COLUMNS) + "\n"
+    assert tracecsv.header_line(["t", "zs"]) == "t,zs\n"
+
+
+@pytest.mark.parametrize("name", ["a,b", 'a"b', "a\nb", "a\rb", ""])
+def test_header_refuses_names_that_would_break_the_csv(name: str) -> None:
+    with pytest.raises(ValueError, match="plain CSV header field"):
+        tracecsv.header_line(["t", name])
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 7, 30, 31, tracecsv.CHUNK_ROWS])
+def test_write_is_the_definition_whatever_the_chunking(chunk_rows: int) -> None:
+    data = awkward_trace(30)
+    out = io.StringIO()
+    tracecsv.write_trace_csv(out, data, chunk_rows=chunk_rows)
+    assert out.getvalue() == by_definition(data)
+
+
+def test_values_read_back_exactly() -> None:
+    data = awkward_trace(30)
+    out = io.StringIO()
+    tracecsv.write_trace_csv(out, data)
+    text = out.getvalue()
+    assert ",nan," in text and ",-0.0," in text and ",5e-324," in text
+    out.seek(0)
+    assert out.readline() == tracecsv.header_line()
+    back = np.loadtxt(out, delimiter=",")
+    assert back.shape == data.shape
+    number = ~np.isnan(data)
+    assert np.array_equal(back.view(np.uint64)[number], data.view(np.uint64)[number])  # bits
+    assert np.isnan(back[3, 4])
+
+
+def test_format_rows() -> None:
+    assert tracecsv.format_rows(np.empty((0, 3))) == ""
+    assert tracecsv.format_rows(np.array([[0.1, -2.0, np.nan], [1e300, 3.0, 0.5]])) == (
+        "0.1,-2.0,nan\n1e+300,3.0,0.5\n"
+    )
+    with pytest.raises(ValueError, match="two-dimensional"):
+        tracecsv.format_rows(np.zeros(3))
+
+
+def test_an_empty_trace_is_its_header() -> None:
+    out = io.StringIO()
+    tracecsv.write_trace_csv(out, np.empty((0, len(COLUMNS))))
+    assert out.getvalue() == tracecsv.header_line()
+
+
+def test_write_refuses_rows_that_do_not_match_the_header() -> None:
+    with pytest.raises(ValueError, match=f"shape \\(n, {len(COLUMNS)}\\)"):
+        tracecsv.write_trace_csv(io.StringIO(), np.zeros((4, len(COLUMNS) - 1)))
+    with pytest.raises(ValueError, match="chunk_rows"):
+        tracecsv.write_trace_csv(io.StringIO(), np.zeros((4, len(COLUMNS))), chunk_rows=0)
