@@ -42,6 +42,10 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
+# sensors.butterworth_coefficients imports scipy.signal on its first call, which takes about
+# half a second: load it with the gate, so that the first gain change is fast too.
+import scipy.signal
+
 from sim import validate
 from sim.controller import GAIN_LIMIT as K_LIMIT
 from sim.controller import SKYHOOK_LIMIT_NSPM
@@ -58,7 +62,8 @@ ComplexArray = npt.NDArray[np.complex128]
 STABILITY_MARGIN = 1e-9
 """stable ⇔ spectral radius < 1 − STABILITY_MARGIN."""
 
-_BISECTIONS = 16  # relative resolution 2^-16 of the stability limit named in the reason
+_HALVINGS = 60  # a gain up to 2^60 times its stability limit still gets the limit named
+_BISECTIONS = 14  # relative resolution 2^-14 of the stability limit named in the reason
 _K_UNITS = ("N/m", "N·s/m", "N/m", "N·s/m")
 _PID_UNITS = {"force": ("V/N", "V/(N·s)", "V·s/N"), "position": ("V/m", "V/(m·s)", "V·s/m")}
 _LINEAR = "linear model; saturation, noise and quantisation ignored"
@@ -128,18 +133,28 @@ def _plant(mech: Mechanics, act: Actuator, period_s: float, coil: bool) -> _Plan
     return _Plant(Phi, Gamma, act.force_constant_N_per_A if coil else 0.0)
 
 
+@functools.lru_cache(maxsize=64)
+def _filter(cutoff_hz: float | None, rate_hz: float) -> FloatArray:
+    """The load-cell low-pass exactly as the simulator runs it (sim.sensors), remembered."""
+    coef = butterworth_coefficients(cutoff_hz, rate_hz)
+    coef.setflags(write=False)
+    return coef
+
+
 def _matrix(plant: _Plant, g: _Loop) -> FloatArray:
     """M of z_(k+1) = M·z_k (module doc)."""
     Phi, Gamma = plant.Phi, plant.Gamma
     n = len(Gamma)
     K = np.zeros(n)
     K[0:4] = g.K
-    if g.loop in ("ideal", "none"):
-        return np.asarray(Phi - np.outer(Gamma, K if g.loop == "ideal" else 0.0 * K))
+    if g.loop == "none":
+        return np.array(Phi)
+    if g.loop == "ideal":
+        return np.asarray(Phi - np.outer(Gamma, K))
     pid = g.pid
     assert pid is not None  # _resolve sets it for the force and position loops
     period = 1.0 / g.rate_hz
-    coef = butterworth_coefficients(g.filter_hz, g.rate_hz) if g.loop == "force" else None
+    coef = _filter(g.filter_hz, g.rate_hz) if g.loop == "force" else None
     filtered = coef is not None and coef[0] != 0.0
     i_s = n
     i_i = i_s + (2 if filtered else 0)
@@ -287,9 +302,9 @@ def check_gains(scenario: Scenario, rig: RigConfig, *,
     rho, lam = _radius(_matrix(plant, g))
     rate = f"{g.rate_hz:g} Hz"
     if g.loop == "none":
-        return GateResult(True, rho, f"nothing to check: a {scenario.controller.kind} test "
-                          f"has no feedback gains; the passive rig's spectral radius at {rate} "
-                          f"is {rho:.6g} ({_decay(rho, g.rate_hz)})")
+        return GateResult(True, rho, f"nothing to check: the {scenario.controller.kind} "
+                          f"controller has no feedback gains; the passive rig's spectral radius "
+                          f"at {rate} is {rho:.6g} ({_decay(rho, g.rate_hz)})")
     loops = _describe(g)
     if rho < 1.0 - STABILITY_MARGIN:
         return GateResult(True, rho, f"closed loop stable at {rate}: spectral radius "
@@ -349,8 +364,16 @@ def _stable(plant: _Plant, g: _Loop) -> bool:
 
 
 def _limit(plant: _Plant, make: Callable[[float], _Loop]) -> float:
-    """The scale s in (0, 1) where the loop make(s) loses stability (make(0) is stable)."""
-    lo, hi = 0.0, 1.0
+    """The scale s in (0, 1) where the loop make(s) loses stability (make(0) is stable, make(1)
+    not): halve s until stable, then bisect that octave to a relative 2^-_BISECTIONS."""
+    lo = 0.5
+    for _ in range(_HALVINGS):
+        if _stable(plant, make(lo)):
+            break
+        lo *= 0.5
+    else:
+        return 0.0
+    hi = 2.0 * lo
     for _ in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _stable(plant, make(mid)) else (lo, mid)
@@ -379,12 +402,13 @@ def _culprit(plant: _Plant, g: _Loop, given: dict[str, bool]) -> str:
 
     names = ", ".join(knob[0].removeprefix("the ") for knob in knobs)
     if _stable(plant, every(0.0)):
-        return (f"no single gain is to blame: {names} scaled together by less than about "
-                f"{_limit(plant, every):.4g} give a stable loop")
+        return (f"no single gain is to blame: with {names} all scaled by a factor below "
+                f"about {_limit(plant, every):.4g} the loop is stable")
     return f"lowering {names} does not stabilise it: the other gains are at fault"
 
 
 def _describe(g: _Loop) -> str:
+    """The gains of the loop in words, with their units."""
     parts = []
     if g.pid is not None:
         units = _PID_UNITS[g.loop]
@@ -394,7 +418,10 @@ def _describe(g: _Loop) -> str:
                 else ", load cell unfiltered" if g.loop == "force" else "")
         parts.append(f"{g.loop} loop kp = {p.kp:.4g} {units[0]}, ki = {p.ki:.4g} {units[1]}, "
                      f"kd = {p.kd:.4g} {units[2]}{corner}{filt}")
-    if g.loop in ("ideal", "force") and any(g.K):
+    if g.controller == "skyhook":
+        where = "on the ideal actuator" if g.loop == "ideal" else "as the force demand"
+        parts.append(f"skyhook c_sky = {g.K[1]:.4g} N·s/m {where}")
+    elif g.loop in ("ideal", "force") and any(g.K):
         gains = ", ".join(f"{k:.4g}" for k in g.K)
         where = "on the ideal actuator" if g.loop == "ideal" else "as the force demand"
         parts.append(f"state feedback K = [{gains}] (N/m, N·s/m, N/m, N·s/m) {where}")

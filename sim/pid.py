@@ -49,6 +49,12 @@ class PidGains:
     kd: float
     derivative_filter_hz: float = 100.0
 
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            validate.number(name, getattr(self, name), 0.0, GAIN_LIMIT)
+        validate.number("derivative_filter_hz", self.derivative_filter_hz, 0.0, 1e5,
+                        lo_open=True)
+
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], field: str) -> PidGains:
         validate.mapping(field, values)

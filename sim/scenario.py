@@ -11,8 +11,9 @@
 physics_step_s is the largest RK4 step: each control tick is split into
 ceil(T/physics_step_s) equal substeps. Left out, it is 1 ms with the ideal actuator (one RK4
 step per 1 kHz tick: within 0.5 % of peak of a tight-tolerance solution on the thesis's
-tests, worst 0.4 % on the bump's acceleration, see tests/sim/test_simulator.py) and 0.25 ms with the voice coil, a third of the
-default coil's electrical time constant L/R = 0.75 ms (set it smaller for a faster coil).
+tests, worst 0.4 % on the bump's acceleration, see tests/sim/test_simulator.py) and
+0.25 ms with the voice coil, a third of the default coil's electrical time constant
+L/R = 0.75 ms (set it smaller for a faster coil).
 seed makes the sensor noise reproducible.
 """
 
