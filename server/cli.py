@@ -24,14 +24,12 @@ import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from typing import IO, Any, NoReturn
 
-import numpy as np
-
+from server.analysis import bode_table, lqr_document, modes_document
 from sim import validate
-from sim.bode import frequency_response, log_frequencies
+from sim.bode import log_frequencies
 from sim.errors import DivergenceError, ParameterError
-from sim.linear import STATE_NAMES, FloatArray, design_model
-from sim.lqr import DEFAULT_WEIGHTS, WEIGHT_SETS, LqrWeights, design_lqr
-from sim.modes import modes
+from sim.linear import FloatArray
+from sim.lqr import DEFAULT_WEIGHTS, WEIGHT_SETS, LqrWeights
 from sim.params import RigConfig
 
 PROG = "quartercar"
@@ -147,56 +145,6 @@ def _weights(args: argparse.Namespace) -> LqrWeights:
 def _print_json(document: object) -> None:
     json.dump(document, sys.stdout, indent=2)
     sys.stdout.write("\n")
-
-
-# --- documents shared with the HTTP API (GET /api/modes, /api/lqr, /api/bode) -------------
-
-
-def modes_document(rig: RigConfig) -> dict[str, Any]:
-    """{natural_frequencies_rad_s, natural_frequencies_hz, mode_shapes, coordinates}.
-
-    mode_shapes[i] is the mass-normalised shape [zs, zu] of mode i (column i of P, SPEC 1.4).
-    """
-    result = modes(rig.mechanics)
-    return {
-        "natural_frequencies_rad_s": result.natural_frequencies_rad_s.tolist(),
-        "natural_frequencies_hz": result.natural_frequencies_hz.tolist(),
-        "mode_shapes": result.mode_shapes.T.tolist(),
-        "coordinates": ["zs", "zu"],
-    }
-
-
-def lqr_document(rig: RigConfig, weights: LqrWeights) -> dict[str, Any]:
-    """{K, state, closed_loop_poles as [re, im], weights}; Fa = −K·x (SPEC 1.5)."""
-    design = design_lqr(design_model(rig.mechanics), weights)
-    return {
-        "K": design.K.tolist(),
-        "state": list(STATE_NAMES),
-        "closed_loop_poles": [[p.real, p.imag] for p in design.closed_loop_poles.tolist()],
-        "weights": {
-            "q_rattle": weights.q_rattle,
-            "q_tire": weights.q_tire,
-            "r_force": weights.r_force,
-        },
-    }
-
-
-BODE_RESPONSES = ("H_A", "H_RS", "H_TD")
-
-
-def bode_table(
-    rig: RigConfig, weights: LqrWeights, freq: FloatArray
-) -> tuple[list[str], list[list[float]]]:
-    """Header and rows: freq_hz, six magnitudes, six phases in degrees (wrapped to ±180)."""
-    model = design_model(rig.mechanics)
-    response = frequency_response(model, design_lqr(model, weights).K, freq)
-    names = [f"{loop}_{h}" for loop in ("passive", "active") for h in BODE_RESPONSES]
-    values = [getattr(response, name) for name in names]
-    columns = [response.freq_hz]
-    columns += [np.abs(v) for v in values]
-    columns += [np.angle(v, deg=True) for v in values]
-    header = ["freq_hz", *names, *(f"{name}_deg" for name in names)]
-    return header, np.column_stack(columns).tolist()
 
 
 # --- commands -------------------------------------------------------------------------
@@ -396,7 +344,61 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument("--workers", metavar="N", help="threads (default: one per core)")
     sweep.add_argument("--out", required=True, metavar="FILE.csv", help="CSV file, - for stdout")
+
+    serve = add("serve", _cmd_serve, "the dashboard and API (SPEC 7, 8) in one worker process")
+    serve.add_argument("--host", help="address to bind (127.0.0.1; another needs --token)")
+    serve.add_argument("--port", help="TCP port (8000)")
+    serve.add_argument("--data", metavar="DIR", help="data folder for the run store (./data)")
+    serve.add_argument("--rig", help="sim (the simulator; udp://HOST:PORT comes later)")
+    serve.add_argument("--rig-file", metavar="FILE.toml", help="rig parameters to override")
+    serve.add_argument("--token", help="operator token (or QUARTERCAR_TOKEN)")
     return parser
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    """Validate the settings (one line on error), then run uvicorn with one worker."""
+    import pydantic
+
+    from server.settings import Settings
+
+    given = {k: v for k, v in (("host", args.host), ("port", args.port), ("data", args.data),
+                               ("rig", args.rig), ("rig_file", args.rig_file),
+                               ("token", args.token)) if v is not None}
+    try:
+        settings = Settings(**given)
+    except pydantic.ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "settings"
+        raise ParameterError(where, str(first["msg"]).removeprefix("Value error, ")) from exc
+    if settings.rig != "sim":
+        raise ParameterError("rig", "only 'sim' is available in this version (the hardware "
+                             "loop over udp:// comes with the hardware issue)")
+    _check_data_folder(settings.data)
+    import uvicorn
+
+    from server.app import create_app
+
+    app = create_app(settings)
+
+    print(f"quartercar: serving the dashboard and API on http://{settings.host}:{settings.port}"
+          f" (data in {settings.data})", file=sys.stderr, flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning",
+                ws_max_size=65536)
+    return 0
+
+
+def _check_data_folder(folder: Any) -> None:
+    """Open the run store once so that a folder held by another server, or one that cannot
+    be written, is a one-line error here rather than a traceback from the app's start."""
+    from server.store import Store, StoreBusyError
+
+    try:
+        Store(folder).close()
+    except StoreBusyError as exc:
+        raise ParameterError("data", str(exc)) from exc
+    except OSError as exc:
+        raise ParameterError("data", f"cannot use {str(folder)!r}: {exc.strerror or exc}"
+                             ) from exc
 
 
 def _one_line(message: str) -> str:
@@ -423,6 +425,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DivergenceError as exc:
         print(_one_line(f"{PROG}: error: {exc}"), file=sys.stderr)
         return 1
+    except BrokenPipeError:  # `quartercar … --out - | head`: the reader left; not an error
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     return 2
 
 

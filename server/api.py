@@ -1,0 +1,199 @@
+"""The HTTP API of SPEC 7: presets, parameters, runs, CSV, live gains, e-stop, analysis, stats.
+
+Handlers stay thin: validation is sim's (a ParameterError becomes 422 naming the field), the
+loop is server.worker's, the data is server.store's. Every route but /api/health and
+/api/estop needs the operator token when one is set (server.auth).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from server import analysis
+from server.auth import require_token
+from server.rig import Rig, get_rig
+from sim.errors import ParameterError
+from sim.lqr import LqrWeights
+
+RigDep = Annotated[Rig, Depends(get_rig)]
+open_router = APIRouter(prefix="/api")
+router = APIRouter(prefix="/api", dependencies=[Depends(require_token)])
+
+MAX_RUN_ID = 2**31 - 1
+
+
+class RunRequest(BaseModel):
+    """POST /api/runs: a scenario (SPEC 4) or a preset name, and the pace."""
+
+    model_config = ConfigDict(extra="forbid")
+    scenario: dict[str, Any] | None = Field(None, description="a test of the SPEC 4 shape")
+    preset: str | None = Field(None, max_length=200, description="a preset name instead")
+    pace: Literal["realtime", "fast"] | None = Field(None, description="default: realtime")
+
+
+class PidRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    kp: float = Field(ge=0.0, le=1e6)
+    ki: float = Field(ge=0.0, le=1e6)
+    kd: float = Field(ge=0.0, le=1e6)
+    derivative_filter_hz: float | None = Field(None, gt=0.0, le=1e5)
+
+
+class LqrRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    weights: str | None = None
+    q_rattle: float | None = Field(None, ge=0.0, le=1e9)
+    q_tire: float | None = Field(None, ge=0.0, le=1e9)
+    r_force: float | None = Field(None, gt=0.0, le=1e3)
+    K: list[float] | None = Field(None, min_length=4, max_length=4)
+
+
+class SkyhookRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    c_sky_Nspm: float = Field(ge=0.0, le=1e5)
+
+
+class GainsRequest(BaseModel):
+    """PATCH /api/runs/{id}/gains: exactly one loop's new gains."""
+
+    model_config = ConfigDict(extra="forbid")
+    force_pid: PidRequest | None = None
+    position_pid: PidRequest | None = None
+    lqr: LqrRequest | None = None
+    skyhook: SkyhookRequest | None = None
+
+
+RunId = Annotated[int, Query(ge=1, le=MAX_RUN_ID)]
+
+
+@open_router.get("/health", summary="liveness and version")
+def health() -> dict[str, str]:
+    from importlib.metadata import version
+
+    return {"status": "ok", "version": version("quartercar")}
+
+
+@open_router.post("/estop", summary="emergency stop: actuator to zero within one tick")
+def estop(rig: RigDep) -> dict[str, Any]:
+    return rig.estop()
+
+
+@router.get("/presets", summary="the thesis's tests by name (as `quartercar presets`)")
+def presets() -> list[dict[str, Any]]:
+    from sim.presets import presets as all_presets
+
+    return all_presets()
+
+
+@router.get("/params", summary="the active rig parameters and limits, with units and sources")
+def params(rig: RigDep) -> dict[str, Any]:
+    return rig.config.describe()
+
+
+@router.post("/runs", status_code=201, summary="start a test; 409 while another holds the rig")
+def start_run(body: RunRequest, rig: RigDep) -> dict[str, Any]:
+    if (body.scenario is None) == (body.preset is None):
+        raise ParameterError("scenario", "give exactly one of scenario or preset")
+    return rig.start_run(scenario=body.scenario, preset=body.preset, pace=body.pace)
+
+
+@router.get("/runs", summary="runs, newest first")
+def list_runs(rig: RigDep, limit: Annotated[int, Query(ge=1, le=10000)] = 200
+              ) -> list[dict[str, Any]]:
+    return rig.store.list_runs(limit=limit)
+
+
+def _run_or_404(rig: Rig, run_id: int) -> dict[str, Any]:
+    if not 1 <= run_id <= MAX_RUN_ID:
+        raise HTTPException(404, f"run {run_id} not found")
+    run = rig.store.get_run(run_id)
+    if run is None:
+        raise HTTPException(404, f"run {run_id} not found")
+    return run
+
+
+@router.get("/runs/{run_id}", summary="one run: scenario, parameters, metrics, events")
+def get_run(run_id: int, rig: RigDep) -> dict[str, Any]:
+    return _run_or_404(rig, run_id)
+
+
+@router.get("/runs/{run_id}/csv", summary="the trace of SPEC 5.1 as CSV (also mid-run)",
+            response_class=StreamingResponse)
+def run_csv(run_id: int, rig: RigDep) -> StreamingResponse:
+    run = _run_or_404(rig, run_id)
+    lines: Iterator[str] = rig.store.iter_csv(run_id)
+    name = f"run-{run_id}-{run['name']}.csv".replace('"', "")
+    return StreamingResponse(lines, media_type="text/csv",
+                             headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+
+@router.post("/runs/{run_id}/stop", summary="end the running test; status stopped")
+def stop_run(run_id: int, rig: RigDep) -> dict[str, Any]:
+    _run_or_404(rig, run_id)
+    return rig.stop_run(run_id)
+
+
+@router.patch("/runs/{run_id}/gains",
+              summary="live gains, checked by the safety gate, applied from the next tick")
+def patch_gains(run_id: int, body: GainsRequest, rig: RigDep) -> dict[str, Any]:
+    _run_or_404(rig, run_id)
+    given = body.model_dump(exclude_none=True)
+    if len(given) != 1:
+        raise ParameterError("gains", "give exactly one of force_pid, position_pid, lqr, "
+                             f"skyhook; got {sorted(given) or 'none'}")
+    (loop, gains), = given.items()
+    return rig.change_gains(run_id, loop, gains)
+
+
+@router.get("/stats", summary="loop timing of the current or last run, and stream clients")
+def stats(rig: RigDep) -> dict[str, Any]:
+    return rig.stats()
+
+
+def _weights(weights: str | None, q_rattle: float | None, q_tire: float | None,
+             r_force: float | None) -> LqrWeights:
+    explicit = (q_rattle, q_tire, r_force)
+    if all(v is None for v in explicit):
+        return LqrWeights.named(weights or "ride-moderate")
+    if weights is not None or any(v is None for v in explicit):
+        raise ParameterError("weights", "give a weights name or all of q_rattle, q_tire, "
+                             "r_force")
+    assert q_rattle is not None and q_tire is not None and r_force is not None
+    return LqrWeights(q_rattle=q_rattle, q_tire=q_tire, r_force=r_force)
+
+
+WeightQuery = Annotated[str | None, Query(max_length=100)]
+PositiveQuery = Annotated[float | None, Query(ge=0.0, le=1e9)]
+
+
+@router.get("/modes", summary="natural frequencies and mode shapes (as `quartercar modes`)")
+def get_modes(rig: RigDep) -> dict[str, Any]:
+    return analysis.modes_document(rig.config)
+
+
+@router.get("/lqr", summary="LQR design (as `quartercar lqr`)")
+def get_lqr(rig: RigDep, weights: WeightQuery = None, q_rattle: PositiveQuery = None,
+            q_tire: PositiveQuery = None, r_force: PositiveQuery = None) -> dict[str, Any]:
+    return analysis.lqr_document(rig.config, _weights(weights, q_rattle, q_tire, r_force))
+
+
+@router.get("/bode", summary="frequency response, passive and active (as `quartercar bode`)")
+def get_bode(rig: RigDep, request: Request, weights: WeightQuery = None,
+             q_rattle: PositiveQuery = None, q_tire: PositiveQuery = None,
+             r_force: PositiveQuery = None,
+             f_min: Annotated[float, Query(gt=0.0, le=1e4)] = 0.1,
+             f_max: Annotated[float, Query(gt=0.0, le=1e4)] = 100.0,
+             points: Annotated[int, Query(ge=2, le=100000)] = 500) -> dict[str, Any]:
+    from sim.bode import log_frequencies
+
+    freq = log_frequencies(f_min, f_max, points)
+    header, rows = analysis.bode_table(rig.config, _weights(weights, q_rattle, q_tire,
+                                                             r_force), freq)
+    table = np.asarray(rows, dtype=float)
+    return {name: table[:, i].tolist() for i, name in enumerate(header)}

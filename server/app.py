@@ -1,0 +1,90 @@
+"""The FastAPI application: its lifespan owns the rig (loop worker, store, hub, pump).
+
+    uvicorn "server.app:create_app" --factory      or      quartercar serve
+
+Errors: a ParameterError from sim (a user's bad value) becomes 422 with the field named,
+in FastAPI's own error shape, so a client handles one format; nothing a user sends gives 500.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import tomllib
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from server.settings import Settings
+from sim.errors import ParameterError
+from sim.params import RigConfig
+
+log = logging.getLogger("quartercar.server")
+
+
+def load_rig_config(settings: Settings) -> RigConfig:
+    if settings.rig_file is None:
+        return RigConfig()
+    with open(settings.rig_file, "rb") as f:
+        return RigConfig.from_mapping(tomllib.load(f))
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings if settings is not None else Settings()
+    config = load_rig_config(settings)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        from server.rig import Rig
+
+        rig = Rig(settings, config, asyncio.get_running_loop())
+        app.state.rig = rig
+        stats_task = asyncio.create_task(_stats_ticker(rig, settings.stats_interval_s))
+        try:
+            yield
+        finally:
+            stats_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await stats_task
+            rig.close()
+
+    app = FastAPI(title="quartercar", version=_version(), lifespan=lifespan,
+                  description="Quarter-car active-suspension rig: runs, live stream, gains, "
+                              "e-stop, analysis. Contract: SPEC sections 7-8.")
+    app.state.settings = settings
+    from server import api, stream
+
+    app.include_router(api.open_router)
+    app.include_router(api.router)
+    app.include_router(stream.router)
+    app.add_exception_handler(ParameterError, _parameter_error)
+    return app
+
+
+async def _stats_ticker(rig: Any, interval_s: float) -> None:
+    from server import protocol
+
+    while True:
+        await asyncio.sleep(interval_s)
+        if rig.hub.clients:
+            stats = rig.stats()
+            rig.hub.broadcast_stats(protocol.dumps(protocol.stats(stats["loop"], stats["clients"])))
+
+
+async def _parameter_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ParameterError)
+    loc = ["body", *exc.field.split(".")] if exc.field else ["body"]
+    return JSONResponse(status_code=422, content={"detail": [
+        {"loc": loc, "msg": str(exc), "type": "value_error"}]})
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("quartercar")
+    except PackageNotFoundError:
+        return "0"

@@ -1,0 +1,157 @@
+"""The rig as the web side sees it: one loop worker, the run store, the stream hub, the pump.
+
+`Rig` is created and closed by the app's lifespan and reached by handlers through
+`get_rig` (RigDep). It owns the rules that span those parts: one live run at a time (409),
+the scenario validated before anything is stored (422), gains through the safety gate before
+they reach the loop (409 with the reason), e-stop answered whatever else is going on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from typing import Any
+
+from fastapi import HTTPException, Request
+
+from server.hub import StreamHub
+from server.pump import Pump
+from server.settings import Settings
+from server.store import Store
+from server.worker import LoopWorker, WorkerBusy
+from sim.params import RigConfig
+from sim.scenario import Scenario, scenario_from_mapping
+
+
+class Rig:
+    """The one rig this server drives (simulated for now; the hardware loop comes later)."""
+
+    def __init__(self, settings: Settings, config: RigConfig,
+                 loop: asyncio.AbstractEventLoop) -> None:
+        self.settings = settings
+        self.config = config
+        self.store = Store(settings.data)
+        self.hub = StreamHub(limit=settings.client_queue_frames)
+        self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s)
+        self.worker.start()
+        self.pump = Pump(self.worker, self.store, self.hub, loop)
+        self._lock = threading.Lock()
+        self._live: tuple[int, Scenario] | None = None
+        self.pump.listeners.append(self._on_message)
+        self.pump.start()
+
+    def close(self) -> None:
+        self.worker.close()
+        self.pump.stop()
+        self.pump.join(timeout=5.0)
+        self.hub.close_all()
+        self.store.close()
+
+    # -- runs -----------------------------------------------------------------------------
+
+    def start_run(self, *, scenario: dict[str, Any] | None, preset: str | None,
+                  pace: str | None) -> dict[str, Any]:
+        if preset is not None:
+            from sim.presets import preset as preset_scenario
+
+            scenario = preset_scenario(preset)
+        assert scenario is not None
+        validated = scenario_from_mapping(scenario)  # 422 on any bad field, nothing stored
+        chosen = pace or self.settings.pace
+        with self._lock:
+            if self._live is not None:
+                raise HTTPException(409, f"run {self._live[0]} holds the rig; stop it first")
+            from sim.simulator import COLUMNS
+
+            run_id = self.store.create_run(validated.name, validated.to_mapping(),
+                                           self.config.describe(), COLUMNS,
+                                           validated.control_rate_hz, chosen)
+            try:
+                self.worker.start_run(run_id, validated.to_mapping(), chosen)
+            except WorkerBusy as exc:
+                self.store.finish(run_id, "failed", None, "the rig was busy")
+                raise HTTPException(409, str(exc)) from exc
+            self._live = (run_id, validated)
+        return {"id": run_id, "status": "queued"}
+
+    def stop_run(self, run_id: int) -> dict[str, Any]:
+        with self._lock:
+            if self._live is None or self._live[0] != run_id:
+                raise HTTPException(409, f"run {run_id} is not running")
+        self.worker.stop_run(run_id)
+        return {"id": run_id, "status": "stopped"}
+
+    def estop(self) -> dict[str, Any]:
+        self.worker.estop()
+        live = self._live
+        return {"status": "estopped" if live else "idle", "run": live[0] if live else None}
+
+    def change_gains(self, run_id: int, loop: str, gains: dict[str, Any]) -> dict[str, Any]:
+        from sim.gate import check_gains
+        from sim.pid import PidGains
+
+        with self._lock:
+            if self._live is None or self._live[0] != run_id:
+                raise HTTPException(409, f"run {run_id} is not running")
+            scenario = self._live[1]
+        kwargs: dict[str, Any] = {}
+        applied: dict[str, Any] = dict(gains)
+        if loop in ("force_pid", "position_pid"):
+            base = (scenario.actuator.force_pid if loop == "force_pid"
+                    else scenario.controller.gains)
+            corner = gains.get("derivative_filter_hz") or (
+                base.derivative_filter_hz if base is not None else 100.0)
+            pid = PidGains(gains["kp"], gains["ki"], gains["kd"], corner)
+            kwargs[loop] = pid
+            applied = pid.to_mapping()
+        elif loop == "lqr":
+            K = _lqr_gain(self.config, gains)
+            kwargs["lqr_K"] = K
+            applied = {"K": K}
+        else:
+            kwargs["skyhook_c_sky_Nspm"] = gains["c_sky_Nspm"]
+        verdict = check_gains(scenario, self.config, **kwargs)
+        if not verdict.stable:
+            raise HTTPException(409, verdict.reason)
+        index = self.worker.set_gains(loop, applied, run_id=run_id)
+        return {"loop": loop, "gains": applied, "index": index, "gate": verdict.reason}
+
+    @property
+    def live(self) -> tuple[int, Scenario] | None:
+        """(run id, scenario) of the run holding the rig, if any."""
+        return self._live
+
+    def stats(self) -> dict[str, Any]:
+        return {"loop": dict(self.pump.stats), "clients": self.hub.stats()}
+
+    def _on_message(self, message: object) -> None:
+        from server.worker import RunEnded
+
+        if isinstance(message, RunEnded):
+            with self._lock:
+                if self._live is not None and self._live[0] == message.run_id:
+                    self._live = None
+
+
+def _lqr_gain(config: RigConfig, gains: dict[str, Any]) -> list[float]:
+    from sim.controller import lqr_gain
+    from sim.errors import ParameterError
+    from sim.lqr import LqrWeights
+
+    if gains.get("K") is not None:
+        return [float(g) for g in gains["K"]]
+    if gains.get("weights") is not None:
+        weights = LqrWeights.named(gains["weights"])
+    else:
+        missing = [k for k in ("q_rattle", "q_tire", "r_force") if gains.get(k) is None]
+        if missing:
+            raise ParameterError(f"lqr.{missing[0]}", "is required: give K, a weights name, "
+                                 "or all of q_rattle, q_tire, r_force")
+        weights = LqrWeights(q_rattle=gains["q_rattle"], q_tire=gains["q_tire"],
+                             r_force=gains["r_force"])
+    return list(lqr_gain(config.mechanics, weights))
+
+
+def get_rig(request: Request) -> Rig:
+    rig: Rig = request.app.state.rig
+    return rig

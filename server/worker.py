@@ -1,0 +1,784 @@
+"""The rig loop: a dedicated process that owns time, and its handle in the web process.
+
+    web process                                   loop process ("spawn")
+    LoopWorker.start_run / set_gains / stop_run --commands pipe-->  polled once per tick
+    LoopWorker.estop  -- shared memory counter ------------------>  read once per tick
+    LoopWorker.poll   <--messages pipe (non-blocking writes)-----  RunStarted, Rows, Event,
+                                                                    LoopStats, RunEnded
+
+One rig, one live run at a time. For a run the loop builds ``Simulator(scenario, rig)`` and
+calls ``step()`` once per control tick; tick k is due at t0 + k·T. "realtime": sleep
+(coarse) until SPIN_S before the deadline, then spin on ``time.perf_counter`` to it.
+Lateness is how far a tick started after its deadline; a tick more than one period late is
+an overrun. A late tick is computed at once: after a stall the loop catches up tick by tick
+and never skips one, so a live run has the same rows as the offline ``Simulator.run()``.
+"fast": no waiting; lateness is not meaningful and is reported as 0.
+
+Why a process: a loop thread in the web process is held back by the GIL (measured with
+prototypes: lateness p99 2.1-2.7 ms with 50 stream clients); asyncio's timer misses 12 % of
+1 kHz ticks by over 1 ms. The loop process shares nothing with the web side but three pipes
+and a few bytes of shared memory, and it ends by itself within PARENT_CHECK_S when the web
+process dies (EOF on the command pipe, or a new parent pid). A process alone is not enough
+when the web side keeps a core busy: the kernel then wakes the loop late (5 s runs on the
+2-vCPU development VM with four JSON-encoding threads in the web process: lateness p99
+2.2-3.8 ms, 4-7 % overruns). So a realtime run asks for SCHED_FIFO at RT_PRIORITY where the
+OS permits it (Linux, root or CAP_SYS_NICE, two cores or more; elsewhere it runs at the
+normal priority and says so in LoopStats.realtime_priority): same load, p99 1-18 µs, no or
+few overruns; a quiet web side, p99 3-29 µs, max 0.4-6 ms (the VM's own stalls, which no
+priority avoids). The loop sleeps through about 70 % of each 1 ms period, so it takes about
+a third of one core; fast runs keep the normal priority.
+
+Transport, loop → web: a pipe whose write end is non-blocking, frames of an 8-byte length and
+a pickle, and a backlog in the loop process for what the pipe cannot take now, retried at
+every tick (`_Outbox`). Measured with a 5 s realtime prototype loop at 1 kHz, 40 frames/s,
+five alternating runs each, the web side reading only after 2.5 s:
+- ``Connection.send`` blocks once the 64 KiB pipe is full: lateness p99 1244 ms. Ruled out.
+- ``multiprocessing.Queue.put`` never blocks, but its feeder thread takes the loop process's
+  GIL: the send step of a tick took up to 2.6-3.3 ms in 3 runs of 5 (GIL hand-over).
+- non-blocking pipe + backlog: no thread, no GIL hand-over; the send step took at most
+  0.18-0.32 ms (a full catch-up write, here capped at FLUSH_BYTES per tick).
+The backlog is unbounded but never larger than the run's rows, which the loop keeps anyway
+for the final metrics; a web side that stops reading delays nothing and loses nothing.
+Replies to requests (start, gains) use a second pipe of the same kind, so `poll()` and a
+request never read each other's messages. Messages are read with `poll()`; the fd transport
+needs POSIX (Linux, macOS).
+
+E-stop: `estop()` bumps a counter in shared memory; the loop compares it with the value
+`start_run` saw, once per tick, right before stepping: that tick is computed with the
+actuator at zero (``Simulator.estop()``), then the run ends "estopped". No queue, no lock
+and no reply lies between the press and the actuator.
+
+Requests (`start_run`, `set_gains`) carry a deadline on the shared monotonic clock; the loop
+refuses one that comes after it, so a caller that timed out knows nothing changed. Gains are
+validated (and an LQR K designed) in the web process; the loop applies them between two
+ticks, bumplessly (sim.pid), and they act from the index it returns.
+
+Messages (frozen dataclasses, picklable), in the order the loop sent them:
+- RunStarted(run_id, ticks, rate_hz, columns, pace, t0_s): t0_s is when tick 0 is due, on
+  ``time.perf_counter()`` (the host's monotonic clock, the same in every process).
+- Rows(run_id, first_index, rows): float64 (n, len(COLUMNS)), one frame per frame_interval_s
+  of simulated time and the rest at the end; frames are contiguous in index.
+- Event(run_id, event): a dict as ``Simulator.events`` gives it, with "kind" and "index"
+  ("gain_change", "estop" with the press-to-tick "latency_ms", "trip"). An event is sent
+  before the Rows that hold its index. The end of a run is RunEnded, not an Event.
+- LoopStats(run_id, pace, rate_hz, ticks, lateness_p50_ms, lateness_p99_ms, lateness_max_ms,
+  overruns, achieved_hz, realtime_priority, final): over the whole run so far, every
+  STATS_INTERVAL_S of wall time and once at the end (final=True). rate_hz is the control
+  rate, achieved_hz ticks per wall second; lateness is 0 in a fast run.
+- RunEnded(run_id, status, metrics, error, trip): status finished | stopped | estopped (an
+  e-stop, or a limit trip with its trip dict) | failed (a diverging state, or the loop
+  process died: error says which). metrics are SPEC 5.2 over every recorded row (None when
+  failed).
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import contextlib
+import gc
+import itertools
+import math
+import multiprocessing
+import os
+import pickle
+import select
+import signal
+import struct
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+from multiprocessing.context import SpawnProcess
+from typing import Any, TypeAlias
+
+import numpy as np
+
+from sim import validate
+from sim.controller import controller_from_mapping
+from sim.errors import DivergenceError, ParameterError
+from sim.params import RigConfig
+from sim.pid import PidGains
+from sim.scenario import Scenario, scenario_from_mapping
+from sim.simulator import COLUMNS, Simulator, Trace, metrics_of
+
+PACES = ("realtime", "fast")
+GAIN_LOOPS = ("force_pid", "position_pid", "lqr", "skyhook")
+SPIN_S = 3e-4
+"""Realtime: sleep until this long before a deadline, then spin (sleep overshoots by 0.1-0.2 ms
+at p99 on the development VM)."""
+STATS_INTERVAL_S = 0.25
+PARENT_CHECK_S = 0.1
+FLUSH_BYTES = 32768
+"""At most this much is written to the message pipe per tick (a catch-up write costs time)."""
+START_LEAD_S = 1e-3
+"""Tick 0 is due this long after the run is built, so sending RunStarted never makes it late."""
+REPLY_GRACE_S = 0.2
+RT_PRIORITY = 10
+"""SCHED_FIFO priority of a realtime run (low among real-time tasks: kernel threads go first)."""
+FLAT_ROAD = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}
+
+_HEADER = struct.Struct("<Q")
+_SEQ, _PRESS_T = 0, 1  # the e-stop counter and the perf_counter time of the last press
+
+
+class WorkerError(RuntimeError):
+    """The loop could not do what was asked."""
+
+
+class WorkerBusy(WorkerError):  # noqa: N818 (the names the web side uses)
+    """Another run holds the rig, or the loop did not answer in time (nothing was changed)."""
+
+
+class NoRun(WorkerError):  # noqa: N818 (the names the web side uses)
+    """No run is going (or not the one named)."""
+
+
+class WorkerGone(WorkerError):  # noqa: N818 (the names the web side uses)
+    """The loop process is not running."""
+
+
+@dataclass(frozen=True)
+class RunStarted:
+    """A run began; tick 0 is due at t0_s (time.perf_counter())."""
+
+    run_id: int
+    ticks: int
+    rate_hz: float
+    columns: tuple[str, ...]
+    pace: str
+    t0_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class Rows:
+    """Trace rows first_index … first_index + len(rows) − 1, columns COLUMNS."""
+
+    run_id: int
+    first_index: int
+    rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class Event:
+    """A run event: {"kind", "index", "t", …} as Simulator.events has it."""
+
+    run_id: int
+    event: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """Loop timing over the run so far (module docstring)."""
+
+    run_id: int
+    pace: str
+    rate_hz: float
+    ticks: int
+    lateness_p50_ms: float
+    lateness_p99_ms: float
+    lateness_max_ms: float
+    overruns: int
+    achieved_hz: float
+    realtime_priority: bool
+    final: bool
+
+
+@dataclass(frozen=True)
+class RunEnded:
+    """The run is over: its status, metrics (SPEC 5.2), error text and trip."""
+
+    run_id: int
+    status: str
+    metrics: dict[str, float] | None
+    error: str | None
+    trip: dict[str, Any] | None
+
+
+Message: TypeAlias = RunStarted | Rows | Event | LoopStats | RunEnded
+
+
+class Lateness:
+    """Tick lateness in log-spaced bins (PER_DECADE a decade from LOW_S): O(1) per tick and
+    percentiles over a whole run, however long, within 2.3 % (a bin's upper edge)."""
+
+    PER_DECADE = 100
+    LOW_S = 1e-8
+    BINS = 1 + 10 * PER_DECADE  # 10 ns … 100 s
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.counts = [0] * self.BINS
+        self.n = 0
+        self.max_s = 0.0
+        self.overruns = 0
+
+    def add(self, late_s: float) -> None:
+        self.n += 1
+        self.max_s = max(self.max_s, late_s)
+        self.overruns += late_s > self.period_s
+        i = 0
+        if late_s > self.LOW_S:
+            i = min(self.BINS - 1, 1 + int(math.log10(late_s / self.LOW_S) * self.PER_DECADE))
+        self.counts[i] += 1
+
+    def quantile_s(self, q: float) -> float:
+        """The q-quantile, as the upper edge of its bin (never above the largest value)."""
+        if self.n == 0:
+            return 0.0
+        rank = max(1, math.ceil(q * self.n))
+        i = bisect.bisect_left(list(itertools.accumulate(self.counts)), rank)
+        return min(self.LOW_S * math.pow(10.0, i / self.PER_DECADE), self.max_s)
+
+
+# -- framed pipes ---------------------------------------------------------------------------
+
+
+class _Outbox:
+    """Frames written to a non-blocking pipe; what it cannot take now waits here, in order.
+    `put` never blocks; `flush` writes what the pipe takes, up to `limit` bytes."""
+
+    def __init__(self, conn: Connection) -> None:
+        self._conn = conn  # keeps the fd open
+        self.fd = conn.fileno()
+        os.set_blocking(self.fd, False)
+        self._chunks: collections.deque[memoryview] = collections.deque()
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._chunks)
+
+    def put(self, message: object) -> None:
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        self._chunks.append(memoryview(_HEADER.pack(len(data)) + data))
+
+    def flush(self, limit: int = FLUSH_BYTES) -> None:
+        """Raises BrokenPipeError when the reader is gone."""
+        while self._chunks and limit > 0:
+            chunk = self._chunks[0]
+            try:
+                n = os.write(self.fd, chunk[:limit])
+            except BlockingIOError:
+                return
+            limit -= n
+            if n == len(chunk):
+                self._chunks.popleft()
+            else:
+                self._chunks[0] = chunk[n:]
+
+
+class _Inbox:
+    """The reading end of an _Outbox: whole frames, unpickled, in order."""
+
+    def __init__(self, conn: Connection) -> None:
+        self.conn = conn
+        self._fd = conn.fileno()
+        os.set_blocking(self._fd, False)
+        self._buf = bytearray()
+        self.eof = False
+
+    def read(self, timeout_s: float) -> list[Any]:
+        """The messages there now, waiting up to timeout_s for the first."""
+        deadline = time.perf_counter() + max(0.0, timeout_s)
+        while True:
+            self._fill()
+            out = self._parse()
+            remaining = deadline - time.perf_counter()
+            if out or self.eof or remaining <= 0:
+                return out
+            wait([self.conn], remaining)
+
+    def _fill(self) -> None:
+        while not self.eof and len(self._buf) < 1 << 24:
+            try:
+                data = os.read(self._fd, 1 << 20)
+            except BlockingIOError:
+                return
+            self.eof = not data
+            self._buf += data
+
+    def _parse(self) -> list[Any]:
+        out, at, size = [], 0, len(self._buf)
+        while size - at >= _HEADER.size:
+            (n,) = _HEADER.unpack_from(self._buf, at)
+            if size - at - _HEADER.size < n:
+                break
+            at += _HEADER.size
+            out.append(pickle.loads(self._buf[at:at + n]))
+            at += n
+        del self._buf[:at]
+        return out
+
+
+# -- the web side ---------------------------------------------------------------------------
+
+
+class LoopWorker:
+    """The handle of the loop process. Thread-safe; `estop` never waits for anything."""
+
+    def __init__(self, rig: RigConfig, *, frame_interval_s: float = 0.025,
+                 realtime_priority: bool = True) -> None:
+        self.rig = rig
+        self.realtime_priority = realtime_priority
+        self.frame_interval_s = validate.number("frame_interval_s", frame_interval_s, 1e-3, 1.0)
+        ctx = multiprocessing.get_context("spawn")
+        self._ctx = ctx
+        self._estop = ctx.RawArray("d", 2)
+        self._running = ctx.RawValue("q", -1)
+        self._process: SpawnProcess | None = None
+        self._cmd: Connection | None = None
+        self._data: _Inbox | None = None
+        self._replies: _Inbox | None = None
+        self._closed = False
+        self._request_id = 0
+        self._open_run: int | None = None  # RunStarted seen by poll(), RunEnded not yet
+        self._send_lock = threading.Lock()
+        self._request_lock = threading.Lock()
+        self._poll_lock = threading.Lock()
+        self._estop_lock = threading.Lock()
+        self._life_lock = threading.RLock()  # start and close
+
+    def __enter__(self) -> LoopWorker:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self, timeout_s: float = 300.0) -> None:
+        """Spawn the loop process and wait until it is ready (the first start on a machine
+        compiles the simulator: tens of seconds)."""
+        with self._life_lock:
+            if self._closed:
+                raise WorkerGone("this worker is closed")
+            if self._process is None:
+                self._spawn(timeout_s)
+
+    def _spawn(self, timeout_s: float) -> None:
+        cmd_read, cmd_write = self._ctx.Pipe(duplex=False)
+        data_read, data_write = self._ctx.Pipe(duplex=False)
+        reply_read, reply_write = self._ctx.Pipe(duplex=False)
+        process = self._ctx.Process(
+            target=_loop_main, name="quartercar-loop", daemon=True,
+            args=(cmd_read, data_write, reply_write, self._estop, self._running, self.rig,
+                  self.frame_interval_s, self.realtime_priority, os.getpid()),
+        )
+        process.start()
+        for end in (cmd_read, data_write, reply_write):
+            end.close()
+        self._process, self._cmd = process, cmd_write
+        self._data, self._replies = _Inbox(data_read), _Inbox(reply_read)
+        try:
+            self._await_reply(0, time.perf_counter() + timeout_s)
+        except WorkerBusy:
+            self.close()
+            raise WorkerGone(f"the loop process was not ready within {timeout_s:g} s") from None
+        except WorkerError:
+            self.close()
+            raise
+
+    @property
+    def pid(self) -> int | None:
+        """The loop process's pid (None before start and after close)."""
+        return None if self._process is None or self._closed else self._process.pid
+
+    @property
+    def alive(self) -> bool:
+        return self._process is not None and not self._closed and self._process.is_alive()
+
+    @property
+    def running_run_id(self) -> int | None:
+        """The run the loop is driving now, as the loop sees it (its RunEnded may still be on
+        its way to poll())."""
+        run_id = int(self._running.value)
+        return run_id if run_id >= 0 and self.alive else None
+
+    def start_run(self, run_id: int, scenario: Mapping[str, Any], pace: str,
+                  timeout_s: float = 10.0) -> None:
+        """Start a run; ParameterError for a bad scenario or pace, WorkerBusy if a run is
+        going. An e-stop pressed from now on stops it."""
+        validate.choice("pace", pace, PACES)
+        seq = self._estop[_SEQ]
+        self._request(("start", int(run_id), dict(scenario), pace, seq), timeout_s)
+
+    def stop_run(self, run_id: int | None = None) -> None:
+        """End the run (or only run_id): RunEnded "stopped" follows. Harmless with no run."""
+        self._send(("stop", run_id))
+
+    def estop(self) -> None:
+        """Actuator to zero within one tick: the loop reads this counter at every tick. Works
+        with no run (then nothing happens) and with a dead or busy loop."""
+        with self._estop_lock:
+            self._estop[_PRESS_T] = time.perf_counter()
+            self._estop[_SEQ] += 1.0
+
+    def set_gains(self, loop: str, gains: Mapping[str, Any], timeout_s: float = 1.0, *,
+                  run_id: int | None = None) -> int:
+        """New gains of the running test, bumpless, from the next tick; the tick index from
+        which they act. ParameterError (bad gains, or the test has no such loop), NoRun, or
+        WorkerBusy if the loop did not answer within timeout_s (then nothing changed)."""
+        validate.choice("loop", loop, GAIN_LOOPS)
+        payload = _gain_payload(loop, gains, self.rig)
+        return int(self._request(("gains", run_id, loop, payload), timeout_s))
+
+    def poll(self, timeout_s: float = 0.0) -> list[Message]:
+        """The loop's messages since the last call, in order, waiting up to timeout_s for the
+        first. If the loop process died during a run, that run ends "failed" here."""
+        with self._poll_lock:
+            if self._data is None:
+                return []
+            messages: list[Message] = self._data.read(timeout_s)
+            for m in messages:
+                if isinstance(m, RunStarted):
+                    self._open_run = m.run_id
+                elif isinstance(m, RunEnded) and m.run_id == self._open_run:
+                    self._open_run = None
+            if self._data.eof and self._open_run is not None:
+                if self._process is not None:
+                    self._process.join(min(timeout_s, 0.1))  # its exit code, if it comes now
+                code = self._process.exitcode if self._process is not None else None
+                why = "the loop process ended during the run" + (
+                    f" (exit code {code})" if code is not None else "")
+                messages.append(RunEnded(self._open_run, "failed", None, why, None))
+                self._open_run = None
+            return messages
+
+    def close(self) -> None:
+        """Stop a run if any (it ends "stopped"), end the process and join it. Idempotent."""
+        with self._life_lock:
+            if self._closed:
+                return
+            self._closed = True
+            process = self._process
+            if process is not None:
+                with contextlib.suppress(WorkerGone):
+                    self._send(("quit",))
+                process.join(5.0)
+                if process.is_alive():
+                    process.kill()
+                    process.join()
+                process.close()
+            self._close_pipes()
+
+    def _close_pipes(self) -> None:
+        with self._send_lock, self._request_lock, self._poll_lock:
+            for box in (self._data, self._replies):
+                if box is not None:
+                    box.conn.close()
+            if self._cmd is not None:
+                self._cmd.close()
+            self._cmd = self._data = self._replies = None
+
+    # -- requests -------------------------------------------------------------------------
+
+    def _send(self, command: tuple[Any, ...]) -> None:
+        with self._send_lock:
+            if self._cmd is None or (self._closed and command[0] != "quit"):
+                raise WorkerGone("the loop worker is not started or closed")
+            try:
+                self._cmd.send(command)
+            except OSError as exc:
+                raise WorkerGone(f"the loop process is gone: {exc}") from exc
+
+    def _request(self, command: tuple[Any, ...], timeout_s: float) -> Any:
+        """Send a command that the loop answers; the loop refuses it after its deadline."""
+        with self._request_lock:
+            self._request_id += 1
+            deadline = time.perf_counter() + timeout_s
+            self._send((command[0], self._request_id, deadline, *command[1:]))
+            return self._await_reply(self._request_id, deadline)
+
+    def _await_reply(self, request_id: int, deadline: float) -> Any:
+        replies = self._replies
+        if replies is None:
+            raise WorkerGone("the loop worker is not started")
+        while True:
+            remaining = deadline + REPLY_GRACE_S - time.perf_counter()
+            for req, status, value in replies.read(max(0.0, remaining)):
+                if req == request_id:
+                    return _answer(status, value)
+            if replies.eof:
+                raise WorkerGone("the loop process is gone")
+            if remaining <= 0:
+                raise WorkerBusy("the loop did not answer in time; nothing was changed")
+
+
+def _answer(status: str, value: Any) -> Any:
+    if status == "ok":
+        return value
+    if status == "parameter":
+        raise ParameterError(*value)
+    raise {"busy": WorkerBusy, "norun": NoRun, "expired": WorkerBusy}.get(status, WorkerError)(
+        value)
+
+
+def _gain_payload(loop: str, gains: Mapping[str, Any], rig: RigConfig) -> Any:
+    """Validate gains here, in the web process: a PidGains, an LQR K (designed here, not in
+    the loop) or c_sky."""
+    validate.mapping(loop, gains)
+    if loop in ("force_pid", "position_pid"):
+        return PidGains.from_mapping(gains, loop)
+    if loop == "skyhook":
+        validate.no_unknown_keys(loop, gains, {"c_sky_Nspm"})
+        return validate.number("skyhook.c_sky_Nspm", gains.get("c_sky_Nspm"), 0.0, 1e5)
+    if "kind" in gains:
+        raise ParameterError("lqr.kind", "is not a known field; known fields: K, q_rattle, "
+                             "q_tire, r_force, weights")
+    try:
+        controller = controller_from_mapping({"kind": "lqr", **gains}, 1.0)
+    except ParameterError as exc:
+        raise ParameterError(exc.field.replace("controller", "lqr", 1), exc.detail) from None
+    return tuple(float(g) for g in controller.gain(rig.mechanics))
+
+
+# -- the loop process -----------------------------------------------------------------------
+
+
+class _ParentGoneError(Exception):
+    """The web process is gone: the loop process ends."""
+
+
+def _loop_main(cmd: Connection, data: Connection, replies: Connection, estop: Any,
+               running: Any, rig: RigConfig, frame_interval_s: float, priority: bool,
+               parent_pid: int) -> None:
+    """Entry point of the loop process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the web process's to handle
+    loop = _Loop(cmd, _Outbox(data), _Outbox(replies), estop, running, rig, frame_interval_s,
+                 priority, parent_pid)
+    with contextlib.suppress(_ParentGoneError, BrokenPipeError):
+        loop.serve()
+
+
+def _set_realtime_priority(on: bool) -> bool:
+    """SCHED_FIFO at RT_PRIORITY (on) or the normal policy (off) for this process, where the
+    OS permits it and there are two cores or more; whether it now runs at real-time priority.
+    (A spinning real-time task would otherwise leave the web side, and its e-stop route, only
+    the kernel's 5 % real-time throttling margin.)"""
+    try:
+        if on:
+            if len(os.sched_getaffinity(0)) < 2:  # never starve the web side of its only core
+                return False
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        else:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux, or not permitted
+        return False
+    return on
+
+
+def _wait_until(due: float) -> float:
+    """Sleep until SPIN_S before `due`, spin to it; the time the tick starts."""
+    now = time.perf_counter()
+    if due - now > SPIN_S:
+        time.sleep(due - now - SPIN_S)
+    while (now := time.perf_counter()) < due:
+        pass
+    return now
+
+
+class _Loop:
+    def __init__(self, cmd: Connection, out: _Outbox, replies: _Outbox, estop: Any,
+                 running: Any, rig: RigConfig, frame_interval_s: float, priority: bool,
+                 parent_pid: int) -> None:
+        self.cmd, self.out, self.replies = cmd, out, replies
+        self.estop, self.running, self.rig = estop, running, rig
+        self.frame_interval_s = frame_interval_s
+        self.priority = priority
+        self.parent_pid = parent_pid
+        self.next_parent_check = 0.0
+        self.quit = False
+
+    def serve(self) -> None:
+        try:  # load the compiled code and the modules a run needs before the first run
+            warm = scenario_from_mapping({"road": FLAT_ROAD, "duration_s": 0.02})
+            metrics_of(Simulator(warm, self.rig).run(), warm, self.rig)
+        except Exception as exc:
+            self.reply(0, "error", f"the loop could not start: {type(exc).__name__}: {exc}")
+            return
+        gc.freeze()  # what is alive now is never scanned again: shorter collections
+        self.reply(0, "ok", os.getpid())
+        while not self.quit:
+            boxes = [b.fd for b in (self.out, self.replies) if b.pending]
+            select.select([self.cmd], boxes, [], PARENT_CHECK_S)
+            self.out.flush()
+            self.replies.flush()
+            self.check_parent()
+            command = self.next_command()
+            if command is None:
+                continue
+            if command[0] == "quit":
+                return
+            if command[0] == "start":
+                self.start(*command[1:])
+            elif command[0] == "gains":
+                self.reply(command[1], "norun", "no run is going")
+
+    def reply(self, request_id: int, status: str, value: Any) -> None:
+        self.replies.put((request_id, status, value))
+        self.replies.flush()
+
+    def next_command(self) -> tuple[Any, ...] | None:
+        if not self.cmd.poll(0):
+            return None
+        try:
+            command: tuple[Any, ...] = self.cmd.recv()
+        except EOFError:
+            raise _ParentGoneError from None
+        return command
+
+    def check_parent(self) -> None:
+        now = time.perf_counter()
+        if now >= self.next_parent_check:
+            if os.getppid() != self.parent_pid:
+                raise _ParentGoneError
+            self.next_parent_check = now + PARENT_CHECK_S
+
+    def start(self, request_id: int, deadline: float, run_id: int,
+              mapping: dict[str, Any], pace: str, seq: float) -> None:
+        if time.perf_counter() > deadline:
+            self.reply(request_id, "expired", "the start request came too late")
+            return
+        try:
+            scenario = scenario_from_mapping(mapping)
+            sim = Simulator(scenario, self.rig)
+        except ParameterError as exc:
+            self.reply(request_id, "parameter", (exc.field, exc.detail))
+            return
+        except Exception as exc:  # e.g. an LQR design that fails on this rig
+            self.reply(request_id, "error", f"{type(exc).__name__}: {exc}")
+            return
+        self.running.value = run_id
+        self.reply(request_id, "ok", None)
+        rt = self.priority and pace == "realtime" and _set_realtime_priority(True)
+        try:
+            self.drive(run_id, scenario, sim, pace, seq, rt)
+        except (_ParentGoneError, BrokenPipeError):
+            sim.estop()  # a real rig's actuator goes to zero; nobody is left to tell
+            raise
+        except Exception as exc:  # a bug must not take the loop down: the run fails
+            self.out.put(RunEnded(run_id, "failed", None, f"{type(exc).__name__}: {exc}",
+                                  None))
+            self.out.flush()
+        finally:
+            self.running.value = -1
+            if rt:
+                _set_realtime_priority(False)
+
+    def drive(self, run_id: int, scenario: Scenario, sim: Simulator, pace: str,
+              seq: float, rt: bool) -> None:
+        """Tick by tick until the run ends; then the rest of the rows, metrics, RunEnded."""
+        period, realtime = sim.period, pace == "realtime"
+        rows = np.empty((sim.ticks, len(COLUMNS)))
+        frame = max(1, round(self.frame_interval_s / period))
+        lateness = Lateness(period)
+        t0 = time.perf_counter() + START_LEAD_S
+        self.out.put(RunStarted(run_id, sim.ticks, scenario.control_rate_hz, COLUMNS, pace, t0))
+        self.out.flush()
+        sent_rows = sent_events = k = 0
+        next_stats = t0 + STATS_INTERVAL_S
+        ending: str | None = None
+        while not sim.done and ending is None:
+            due = t0 + k * period
+            start = _wait_until(due) if realtime else time.perf_counter()
+            if realtime:
+                lateness.add(start - due)
+            if self.estop[_SEQ] != seq:
+                sim.estop()
+                press = self.estop[_PRESS_T]
+                sim.events[-1]["latency_ms"] = max(0.0, start - press) * 1e3
+                ending = "estopped"
+            rows[k] = sim.step()
+            k += 1
+            sent_events = self.send_events(run_id, sim, sent_events)
+            if k - sent_rows >= frame:
+                self.out.put(Rows(run_id, sent_rows, rows[sent_rows:k].copy()))
+                sent_rows = k
+            if start >= next_stats:
+                self.out.put(self.stats(run_id, pace, scenario, lateness, k, t0, start, rt,
+                                        False))
+                next_stats = start + STATS_INTERVAL_S
+            self.out.flush()
+            if ending is None:
+                ending = self.tick_commands(run_id, sim)
+                sent_events = self.send_events(run_id, sim, sent_events)
+        end = time.perf_counter()
+        if sent_rows < k:
+            self.out.put(Rows(run_id, sent_rows, rows[sent_rows:k].copy()))
+        self.out.put(self.stats(run_id, pace, scenario, lateness, k, t0, end, rt, True))
+        self.out.flush()
+        self.out.put(self.ending(run_id, scenario, sim, rows[:k], ending))
+        self.out.flush()
+
+    def send_events(self, run_id: int, sim: Simulator, sent: int) -> int:
+        for event in sim.events[sent:]:
+            self.out.put(Event(run_id, dict(event)))
+        return len(sim.events)
+
+    def tick_commands(self, run_id: int, sim: Simulator) -> str | None:
+        """Commands that came during the tick; "stopped" if the run is to end now."""
+        self.check_parent()
+        for _ in range(8):
+            command = self.next_command()
+            if command is None:
+                return None
+            kind = command[0]
+            if kind == "quit":
+                self.quit = True
+                return "stopped"
+            if kind == "stop" and command[1] in (None, run_id):
+                return "stopped"
+            if kind == "start":
+                self.reply(command[1], "busy", f"run {run_id} holds the rig")
+            elif kind == "gains":
+                self.gains(run_id, sim, *command[1:])
+        return None
+
+    def gains(self, run_id: int, sim: Simulator, request_id: int, deadline: float,
+              target: int | None, loop: str, payload: Any) -> None:
+        if target not in (None, run_id):
+            self.reply(request_id, "norun", f"run {target} is not running (run {run_id} is)")
+            return
+        if time.perf_counter() > deadline:
+            self.reply(request_id, "expired", "the gains came too late; nothing changed")
+            return
+        try:
+            if loop == "force_pid":
+                index = sim.set_force_pid(payload)
+            elif loop == "position_pid":
+                index = sim.set_position_pid(payload)
+            elif loop == "lqr":
+                index = sim.set_lqr_gain(np.asarray(payload, dtype=float))
+            else:
+                index = sim.set_skyhook(float(payload))
+        except ParameterError as exc:
+            self.reply(request_id, "parameter", (exc.field, exc.detail))
+            return
+        self.reply(request_id, "ok", index)
+
+    @staticmethod
+    def stats(run_id: int, pace: str, scenario: Scenario, lateness: Lateness, ticks: int,
+              t0: float, now: float, rt: bool, final: bool) -> LoopStats:
+        ms = 1e3
+        return LoopStats(
+            run_id, pace, scenario.control_rate_hz, ticks, lateness.quantile_s(0.5) * ms,
+            lateness.quantile_s(0.99) * ms, lateness.max_s * ms, lateness.overruns,
+            ticks / (now - t0) if now > t0 else 0.0, rt, final)
+
+    def ending(self, run_id: int, scenario: Scenario, sim: Simulator, rows: np.ndarray,
+               ending: str | None) -> RunEnded:
+        """How the run ended, with the metrics of every recorded row (after the loop)."""
+        if sim.status == "diverged":
+            try:
+                sim.run()  # no rows left: raises the run's DivergenceError
+            except DivergenceError as exc:
+                return RunEnded(run_id, "failed", None, str(exc), None)
+        status = ("estopped" if sim.status == "tripped" or ending == "estopped" else
+                  "finished" if sim.status == "finished" else "stopped")
+        trace = Trace(data=rows, rate_hz=scenario.control_rate_hz, airborne_s=sim.airborne_s,
+                      status=sim.status, trip=sim.trip, events=list(sim.events))
+        try:
+            metrics, error = metrics_of(trace, scenario, self.rig), None
+        except (ValueError, ArithmeticError) as exc:
+            metrics, error = None, f"metrics: {exc}"
+        return RunEnded(run_id, status, metrics, error, sim.trip)

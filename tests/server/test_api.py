@@ -1,0 +1,189 @@
+"""The HTTP API with FastAPI's TestClient: routes, errors, runs, CSV, gains, e-stop, token."""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.settings import Settings
+from server.tracecsv import write_trace_csv
+from sim.presets import preset
+from sim.scenario import scenario_from_mapping
+from sim.simulator import simulate
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    data = tmp_path_factory.mktemp("data")
+    with TestClient(create_app(Settings(data=data))) as c:
+        yield c
+
+
+def wait_done(client: TestClient, run_id: int, timeout_s: float = 20.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = client.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("queued", "running"):
+            return dict(run)
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end")
+
+
+def wait_running(client: TestClient, run_id: int, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if client.get(f"/api/runs/{run_id}").json()["status"] == "running":
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"run {run_id} did not start")
+
+
+def offline_csv(name: str) -> str:
+    trace, _ = simulate(scenario_from_mapping(preset(name)))
+    out = io.StringIO()
+    write_trace_csv(out, trace.data)
+    return out.getvalue()
+
+
+def test_health_presets_params(client: TestClient) -> None:
+    assert client.get("/api/health").json()["status"] == "ok"
+    names = [p["name"] for p in client.get("/api/presets").json()]
+    assert "bump-passive" in names
+    params = client.get("/api/params").json()
+    assert {"rig", "actuator", "sensors", "limits"} <= set(params)
+    mass = next(r for r in params["rig"] if r["name"] == "sprung_mass_kg")
+    assert (mass["value"], mass["unit"]) == (7.088, "kg")
+
+
+def test_a_fast_run_finishes_and_its_csv_equals_quartercar_simulate(client: TestClient) -> None:
+    r = client.post("/api/runs", json={"preset": "bump-passive", "pace": "fast"})
+    assert r.status_code == 201, r.text
+    run_id = r.json()["id"]
+    run = wait_done(client, run_id)
+    assert run["status"] == "finished"
+    assert run["metrics"]["rms_acc_s"] > 0
+    csv = client.get(f"/api/runs/{run_id}/csv")
+    assert csv.status_code == 200
+    assert csv.headers["content-type"].startswith("text/csv")
+    assert csv.text == offline_csv("bump-passive")
+    listed = client.get("/api/runs").json()
+    assert listed[0]["id"] == run_id
+
+
+def test_one_live_run_at_a_time_then_stop(client: TestClient) -> None:
+    long = {"scenario": {"name": "long", "road": {"kind": "sine", "amplitude_m": 0.001,
+                                                  "frequency_hz": 2.0}, "duration_s": 30.0}}
+    first = client.post("/api/runs", json=long).json()["id"]
+    wait_running(client, first)
+    second = client.post("/api/runs", json={"preset": "bump-passive"})
+    assert second.status_code == 409
+    assert f"run {first}" in second.json()["detail"]
+    mid = client.get(f"/api/runs/{first}/csv")
+    assert mid.status_code == 200
+    assert mid.text.startswith("t,zr,zs,zu")
+    assert client.post(f"/api/runs/{first}/stop").json()["status"] == "stopped"
+    assert wait_done(client, first)["status"] == "stopped"
+    assert client.post(f"/api/runs/{first}/stop").status_code == 409
+
+
+def test_live_gains_go_through_the_gate_and_are_events(client: TestClient) -> None:
+    run_id = client.post("/api/runs", json={"preset": "force-sine-0.5hz"}).json()["id"]
+    wait_running(client, run_id)
+    ok = client.patch(f"/api/runs/{run_id}/gains",
+                      json={"force_pid": {"kp": 0.6, "ki": 40.0, "kd": 0.0}})
+    assert ok.status_code == 200, ok.text
+    index = ok.json()["index"]
+    refused = client.patch(f"/api/runs/{run_id}/gains",
+                           json={"force_pid": {"kp": 5000.0, "ki": 40.0, "kd": 0.0}})
+    assert refused.status_code == 409
+    assert "unstable" in refused.json()["detail"]
+    client.post(f"/api/runs/{run_id}/stop")
+    run = wait_done(client, run_id)
+    changes = [e for e in run["events"] if e["kind"] == "gain_change"]
+    assert [e["index"] for e in changes] == [index]
+    late = client.patch(f"/api/runs/{run_id}/gains",
+                        json={"force_pid": {"kp": 0.5, "ki": 40.0, "kd": 0.0}})
+    assert late.status_code == 409
+
+
+def test_estop_always_answers_and_ends_a_run_estopped(client: TestClient) -> None:
+    assert client.post("/api/estop").status_code == 200  # nothing running
+    run_id = client.post("/api/runs", json={"preset": "bump-lqr"}).json()["id"]
+    wait_running(client, run_id)
+    assert client.post("/api/estop").status_code == 200
+    run = wait_done(client, run_id)
+    assert run["status"] == "estopped"
+    assert any(e["kind"] == "estop" for e in run["events"])
+
+
+@pytest.mark.parametrize(("body", "field"), [
+    ({"scenario": {"duration_s": -1}}, "duration_s"),
+    ({"scenario": {"duration_s": 1e9}}, "duration_s"),
+    ({"scenario": {"duration_s": "long"}}, "duration_s"),
+    ({"scenario": {"road": {"kind": "pothole"}}}, "kind"),
+    ({"scenario": {"road": {"kind": "bump", "speed_mps": 0}}}, "speed_mps"),
+    ({"preset": "no-such-test"}, "preset"),
+    ({"preset": "bump-passive", "pace": "warp"}, "pace"),
+    ({"scenario": {}, "preset": "bump-passive"}, "scenario"),
+    ({"colour": "red"}, "colour"),
+])
+def test_bad_run_requests_get_422_naming_the_field(client: TestClient, body: dict,
+                                                   field: str) -> None:
+    before = client.get("/api/runs").json()
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 422, r.text
+    assert field in r.text
+    assert client.get("/api/runs").json() == before
+
+
+def test_malformed_json_and_unknown_ids(client: TestClient) -> None:
+    r = client.post("/api/runs", content=b"{not json", headers={"content-type":
+                                                                   "application/json"})
+    assert r.status_code == 422
+    for path in ("/api/runs/999999", "/api/runs/999999/csv"):
+        assert client.get(path).status_code == 404
+    assert client.post("/api/runs/999999/stop").status_code == 404
+    assert client.patch("/api/runs/999999/gains", json={"skyhook": {"c_sky_Nspm": 1}}
+                        ).status_code == 404
+    assert client.get("/api/runs/abc").status_code == 422
+    assert client.get("/api/runs/0").status_code == 404
+
+
+def test_analysis_routes(client: TestClient) -> None:
+    modes = client.get("/api/modes").json()
+    assert modes["natural_frequencies_rad_s"] == pytest.approx([12.346, 87.877], abs=1e-3)
+    lqr = client.get("/api/lqr", params={"weights": "ride-heavy"}).json()
+    assert all(re < 0 for re, _ in lqr["closed_loop_poles"])
+    bode = client.get("/api/bode", params={"points": 50}).json()
+    assert len(bode["freq_hz"]) == 50
+    assert np.all(np.array(bode["passive_H_A"]) > 0)
+    assert client.get("/api/bode", params={"points": 1}).status_code == 422
+    assert client.get("/api/lqr", params={"weights": "comfy"}).status_code == 422
+    stats = client.get("/api/stats").json()
+    assert set(stats["loop"]) >= {"rate_hz", "ticks", "lateness_p50_ms", "lateness_p99_ms",
+                                  "lateness_max_ms", "overruns"}
+
+
+def test_a_token_guards_every_route_but_health_and_estop(tmp_path: Path) -> None:
+    token = "t0ken-for-the-test-rig"
+    with TestClient(create_app(Settings(data=tmp_path, token=token))) as c:
+        assert c.get("/api/health").status_code == 200
+        assert c.post("/api/estop").status_code == 200
+        assert c.get("/api/runs").status_code == 401
+        assert c.get("/api/runs", headers={"Authorization": f"Bearer {token}"}
+                     ).status_code == 200
+        c.cookies.set("quartercar_token", token)
+        assert c.get("/api/presets").status_code == 200
+
+
+def test_a_public_bind_without_a_token_is_refused() -> None:
+    with pytest.raises(ValueError, match="needs an operator token"):
+        Settings(host="0.0.0.0")

@@ -1,0 +1,219 @@
+"""Against a real `quartercar serve` (uvicorn subprocess on loopback): what only real
+processes show. A live test's stream is lossless and paced, its CSV equals `quartercar
+simulate`, a stuck client stalls nobody, kill -9 then restart leaves an interrupted run with
+all but the last half second, and bad input never gives a 500."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from websockets.sync.client import ClientConnection, connect
+
+from server import protocol
+from server.tracecsv import write_trace_csv
+from sim.presets import preset
+from sim.scenario import scenario_from_mapping
+from sim.simulator import COLUMNS, simulate
+
+pytestmark = pytest.mark.slow
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Server:
+    """`python -m server.cli serve` on a free loopback port, with its data folder."""
+
+    def __init__(self, data: Path) -> None:
+        self.data = data
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
+             "--data", str(data)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                err = self.proc.stderr.read() if self.proc.stderr else ""
+                raise AssertionError(f"server exited: {err}")
+            try:
+                if httpx.get(f"{self.url}/api/health", timeout=0.5).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        raise AssertionError("server did not come up")
+
+    def get(self, path: str, **kw: Any) -> httpx.Response:
+        return httpx.get(self.url + path, timeout=10.0, **kw)
+
+    def post(self, path: str, **kw: Any) -> httpx.Response:
+        return httpx.post(self.url + path, timeout=10.0, **kw)
+
+    def stream(self) -> ClientConnection:
+        return connect(f"ws://127.0.0.1:{self.port}/api/stream", max_size=2**24)
+
+    def kill(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.kill()
+        if self.proc.stderr:
+            self.proc.stderr.close()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    s = Server(tmp_path_factory.mktemp("live") / "data")
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+def wait_status(server: Server, run_id: int, wanted: set[str], timeout_s: float) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = server.get(f"/api/runs/{run_id}").json()
+        if run["status"] in wanted:
+            return dict(run)
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} never reached {wanted}")
+
+
+def read_run(ws: ClientConnection, timeout_s: float) -> tuple[list[dict[str, Any]],
+                                                             list[protocol.Frame], list[float]]:
+    """Messages and frames until the run's end event; frame arrival times."""
+    texts: list[dict[str, Any]] = []
+    frames: list[protocol.Frame] = []
+    arrivals: list[float] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        message = ws.recv(timeout=deadline - time.monotonic())
+        if isinstance(message, bytes):
+            frames.append(protocol.decode_frame(message))
+            arrivals.append(time.monotonic())
+            continue
+        doc = json.loads(message)
+        texts.append(doc)
+        if doc["type"] == "event" and doc["kind"] in ("finished", "stopped", "failed",
+                                                       "estop", "trip"):
+            return texts, frames, arrivals
+    raise AssertionError("the run's end never came on the stream")
+
+
+def test_a_live_run_streams_every_sample_paced_and_its_csv_equals_simulate(
+        server: Server) -> None:
+    with server.stream() as _stuck, server.stream() as ws:  # _stuck connects, never reads
+        hello = json.loads(ws.recv(timeout=5))
+        assert hello["type"] == "hello"
+        assert hello["protocol"] == "qcs1"
+        assert hello["channels"] == list(COLUMNS)
+        started = time.monotonic()
+        run_id = server.post("/api/runs", json={"preset": "bump-passive"}).json()["id"]
+        texts, frames, arrivals = read_run(ws, timeout_s=30)
+        wall = time.monotonic() - started
+    assert texts[0]["type"] == "run_started"
+    assert texts[0]["run"]["id"] == run_id
+    sc = scenario_from_mapping(preset("bump-passive"))
+    # lossless: contiguous indices from 0 to the last tick, every channel
+    index = 0
+    for f in frames:
+        assert f.run_id == run_id
+        assert f.first_index == index
+        assert f.n_channels == len(COLUMNS)
+        index += f.n_samples
+    assert index == sc.ticks
+    values = np.concatenate([f.rows() for f in frames])
+    trace, _ = simulate(sc)
+    np.testing.assert_array_equal(values, trace.data.astype(np.float32))
+    # paced at the wall clock: 3 s of test take about 3 s, at least 20 frames a second
+    assert 2.9 < wall < 5.0
+    duration = arrivals[-1] - arrivals[0]
+    assert len(frames) / duration >= 20
+    # the CSV of the live run is byte-identical to quartercar simulate's
+    out = io.StringIO()
+    write_trace_csv(out, trace.data)
+    assert server.get(f"/api/runs/{run_id}/csv").text == out.getvalue()
+    run = server.get(f"/api/runs/{run_id}").json()
+    assert run["status"] == "finished"
+    clients = server.get("/api/stats").json()["clients"]
+    assert all(c["frames_dropped"] >= 0 for c in clients)
+
+
+def test_kill_9_mid_run_then_restart_leaves_an_interrupted_run(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    first = Server(data)
+    try:
+        long = {"scenario": {"name": "long", "road": {"kind": "sine", "amplitude_m": 0.002,
+                                                      "frequency_hz": 3.0},
+                             "duration_s": 20.0}}
+        run_id = first.post("/api/runs", json=long).json()["id"]
+        wait_status(first, run_id, {"running"}, timeout_s=10)
+        running_since = time.monotonic()
+        time.sleep(3.0)
+        killed_at_s = time.monotonic() - running_since
+        first.kill()
+    finally:
+        first.stop()
+    second = Server(data)
+    try:
+        run = second.get(f"/api/runs/{run_id}").json()
+        assert run["status"] == "interrupted"
+        lines = second.get(f"/api/runs/{run_id}/csv").text.splitlines()
+        rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+        # everything but the last half second before the kill was stored (0.1 s of slack
+        # for seeing the status turn "running")
+        assert len(rows) >= (killed_at_s - 0.5 - 0.1) * 1000
+        offline = simulate(scenario_from_mapping(long["scenario"]))[0].data[: len(rows)]
+        np.testing.assert_array_equal(rows[:, :18], offline[:, :18])
+    finally:
+        second.stop()
+
+
+@pytest.mark.parametrize(("method", "path", "body"), [
+    ("post", "/api/runs", {"scenario": {"duration_s": -5}}),
+    ("post", "/api/runs", {"scenario": {"duration_s": 1e12}}),
+    ("post", "/api/runs", {"scenario": {"duration_s": "long"}}),
+    ("post", "/api/runs", {"scenario": {"road": {"kind": "volcano"}}}),
+    ("post", "/api/runs", {"scenario": {"controller": {"kind": "lqr", "K": ["a", 1, 2, 3]}}}),
+    ("post", "/api/runs", b"{oops"),
+    ("get", "/api/runs/123456", None),
+    ("get", "/api/runs/123456/csv", None),
+    ("get", "/api/runs/-1", None),
+    ("get", "/api/bode?points=abc", None),
+])
+def test_bad_input_over_http_is_4xx_never_500(server: Server, method: str, path: str,
+                                              body: object) -> None:
+    before = server.get("/api/runs").json()
+    if isinstance(body, bytes):
+        r = server.post(path, content=body, headers={"content-type": "application/json"})
+    elif method == "post":
+        r = server.post(path, json=body)
+    else:
+        r = server.get(path)
+    assert r.status_code in (404, 422), (r.status_code, r.text)
+    assert server.get("/api/runs").json() == before
+    assert os.path.isdir(server.data)

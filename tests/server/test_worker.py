@@ -1,0 +1,443 @@
+"""The loop process (server.worker): pacing, live = offline, e-stop, gains, trips, and a web
+side that is slow or dies.
+
+Timing tests run on a shared VM that stalls now and then (up to tens of ms). A lateness
+bound is therefore checked on up to ATTEMPTS runs and passes on the first run that meets it;
+every other assertion (every row, equal to the offline run) holds on every attempt.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from server.worker import (
+    Event,
+    Lateness,
+    LoopStats,
+    LoopWorker,
+    Message,
+    NoRun,
+    Rows,
+    RunEnded,
+    RunStarted,
+    WorkerBusy,
+    WorkerGone,
+)
+from sim.errors import ParameterError
+from sim.params import Limits, RigConfig
+from sim.pid import PidGains
+from sim.presets import preset
+from sim.scenario import scenario_from_mapping
+from sim.simulator import COLUMNS, Simulator
+
+ATTEMPTS = 3
+LATENESS_P99_MS = 2.0
+F_ACT = COLUMNS.index("f_act")
+
+
+@pytest.fixture(scope="module")
+def worker() -> Iterator[LoopWorker]:
+    with LoopWorker(RigConfig()) as w:
+        yield w
+
+
+class Run:
+    """Everything the loop sent about one run."""
+
+    def __init__(self, run_id: int, messages: list[Message], wall_s: float) -> None:
+        self.run_id = run_id
+        self.messages = [m for m in messages if getattr(m, "run_id", None) == run_id]
+        self.wall_s = wall_s
+        self.frames = [m for m in self.messages if isinstance(m, Rows)]
+        self.events = [m.event for m in self.messages if isinstance(m, Event)]
+        self.stats = [m for m in self.messages if isinstance(m, LoopStats)]
+        (self.started,) = [m for m in self.messages if isinstance(m, RunStarted)]
+        (self.ended,) = [m for m in self.messages if isinstance(m, RunEnded)]
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The frames joined, after checking that their indices are contiguous from 0."""
+        at = 0
+        for frame in self.frames:
+            assert frame.first_index == at
+            assert frame.rows.dtype == np.float64 and frame.rows.shape[1] == len(COLUMNS)
+            at += len(frame.rows)
+        return np.concatenate([f.rows for f in self.frames])
+
+    @property
+    def final(self) -> LoopStats:
+        assert self.stats[-1].final and self.stats[-1].ticks == len(self.rows)
+        return self.stats[-1]
+
+
+def finish(worker: LoopWorker, run_id: int, since: float, timeout_s: float = 30.0,
+           before: list[Message] | None = None) -> Run:
+    """Poll until the run ends."""
+    messages = list(before or [])
+    deadline = time.perf_counter() + timeout_s
+    while not any(isinstance(m, RunEnded) and m.run_id == run_id for m in messages):
+        assert time.perf_counter() < deadline, "the run did not end in time"
+        messages += worker.poll(timeout_s=0.05)
+    return Run(run_id, messages, time.perf_counter() - since)
+
+
+def poll_until_index(worker: LoopWorker, index: int) -> list[Message]:
+    """Poll until rows up to `index` have arrived; the messages so far."""
+    messages: list[Message] = []
+    deadline = time.perf_counter() + 10.0
+    while not any(isinstance(m, Rows) and m.first_index + len(m.rows) > index
+                  for m in messages):
+        assert time.perf_counter() < deadline
+        messages += worker.poll(timeout_s=0.05)
+    return messages
+
+
+def offline(scenario: dict[str, Any], rig: RigConfig | None = None) -> np.ndarray:
+    return Simulator(scenario_from_mapping(scenario), rig or RigConfig()).run().data
+
+
+def lateness_note(run: Run) -> str:
+    s = run.final
+    return (f"lateness p50 {s.lateness_p50_ms:.4f} ms, p99 {s.lateness_p99_ms:.4f} ms, "
+            f"max {s.lateness_max_ms:.3f} ms, overruns {s.overruns} of {s.ticks}")
+
+
+_run_ids = iter(range(1, 10_000))
+
+
+def new_id() -> int:
+    return next(_run_ids)
+
+
+# -- pacing and equality with the offline run -------------------------------------------
+
+
+def test_realtime_run_delivers_every_row_of_the_offline_run_on_time(
+        worker: LoopWorker) -> None:
+    scenario = dict(preset("bump-lqr"), duration_s=1.0)
+    expected = offline(scenario)
+    notes = []
+    for _ in range(ATTEMPTS):
+        run_id, t = new_id(), time.perf_counter()
+        worker.start_run(run_id, scenario, "realtime")
+        run = finish(worker, run_id, t)
+        assert run.ended.status == "finished" and run.ended.error is None
+        assert np.array_equal(run.rows, expected, equal_nan=True)
+        assert run.started.ticks == len(expected) == 1001
+        assert run.started.columns == COLUMNS and run.started.rate_hz == 1000.0
+        assert 0.95 <= run.wall_s <= 1.5
+        assert len(run.frames) / run.wall_s >= 20.0
+        assert len(run.stats) >= 3  # every 0.25 s and once at the end
+        assert run.final.pace == "realtime" and run.final.rate_hz == 1000.0
+        assert run.ended.metrics is not None and run.ended.metrics["peak_acc_s"] > 0
+        notes.append(lateness_note(run))
+        print(notes[-1])
+        if run.final.lateness_p99_ms < LATENESS_P99_MS:
+            break
+    else:
+        pytest.fail("lateness p99 >= 2 ms on every attempt: " + "; ".join(notes))
+
+
+def test_live_metrics_equal_the_offline_metrics(worker: LoopWorker) -> None:
+    from sim.simulator import simulate
+
+    scenario = dict(preset("bump-lqr-actuator"), duration_s=1.5)
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "fast")
+    run = finish(worker, run_id, t)
+    _, metrics = simulate(scenario_from_mapping(scenario), RigConfig())
+    assert run.ended.metrics == metrics
+
+
+def test_fast_run_is_much_faster_than_real_time(worker: LoopWorker) -> None:
+    scenario = dict(preset("bump-lqr-actuator"), duration_s=3.0)
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "fast")
+    run = finish(worker, run_id, t)
+    assert run.wall_s < 1.0
+    assert np.array_equal(run.rows, offline(scenario), equal_nan=True)
+    assert run.final.pace == "fast" and run.final.lateness_max_ms == 0.0
+    assert run.final.achieved_hz > 3000.0
+
+
+# -- e-stop, stop, busy -----------------------------------------------------------------
+
+
+def test_estop_zeroes_the_actuator_at_the_next_tick_and_ends_the_run(
+        worker: LoopWorker) -> None:
+    scenario = dict(preset("bump-lqr"), duration_s=2.0)  # the bump passes at 0.500-0.515 s
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "realtime")
+    before = poll_until_index(worker, 600)
+    pressed = time.perf_counter()
+    worker.estop()
+    run = finish(worker, run_id, t, before=before)
+    period = 1.0 / run.started.rate_hz
+    due_at_press = math.floor((pressed - run.started.t0_s) / period)  # tick slot of the press
+    rows = run.rows
+    (estop,) = [e for e in run.events if e["kind"] == "estop"]
+    k = estop["index"]
+    assert run.ended.status == "estopped" and run.ended.trip is None
+    assert len(rows) == k + 1  # the zeroed tick is the last one
+    assert rows[k, F_ACT] == 0.0 and rows[k - 1, F_ACT] != 0.0
+    assert k - due_at_press <= 2, (k, due_at_press)
+    assert 0.0 <= estop["latency_ms"] < 1000.0
+    assert np.array_equal(rows, _offline_estopped(scenario, k), equal_nan=True)
+
+
+def _offline_estopped(scenario: dict[str, Any], k: int) -> np.ndarray:
+    sim = Simulator(scenario_from_mapping(scenario), RigConfig())
+    head = sim.advance(k)
+    sim.estop()
+    return np.vstack([head, sim.step()])
+
+
+def test_estop_with_nothing_running_is_harmless(worker: LoopWorker) -> None:
+    assert worker.running_run_id is None
+    worker.estop()
+    worker.estop()
+    scenario = dict(preset("bump-passive"), duration_s=0.6)
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "fast")
+    run = finish(worker, run_id, t)
+    assert run.ended.status == "finished"
+    assert len(run.rows) == 601
+
+
+def test_start_while_running_is_busy_and_stop_ends_the_run(worker: LoopWorker) -> None:
+    scenario = dict(preset("bump-lqr"), duration_s=5.0)
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "realtime")
+    assert worker.running_run_id == run_id
+    with pytest.raises(WorkerBusy, match=f"run {run_id} holds the rig"):
+        worker.start_run(new_id(), scenario, "realtime")
+    before = poll_until_index(worker, 100)
+    worker.stop_run(run_id + 1)  # not this run: ignored
+    worker.stop_run()
+    run = finish(worker, run_id, t, before=before)
+    assert run.ended.status == "stopped"
+    rows = run.rows
+    assert 100 < len(rows) < 1000
+    assert np.array_equal(rows, offline(scenario)[: len(rows)], equal_nan=True)
+    assert run.ended.metrics is not None
+    assert worker.running_run_id is None
+    with pytest.raises(NoRun):
+        worker.set_gains("lqr", {"weights": "ride-heavy"})
+
+
+def test_lqr_gains_act_from_their_index_and_late_requests_change_nothing(
+        worker: LoopWorker) -> None:
+    scenario = dict(preset("bump-lqr"), duration_s=1.0)
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "realtime")
+    before = poll_until_index(worker, 200)
+    with pytest.raises(ParameterError) as info:
+        worker.set_gains("lqr", {"weights": "softest"})
+    assert info.value.field == "lqr.weights"
+    with pytest.raises(ParameterError, match="no skyhook controller"):
+        worker.set_gains("skyhook", {"c_sky_Nspm": 100.0})
+    with pytest.raises(WorkerBusy, match="nothing changed"):  # its deadline has passed
+        worker.set_gains("lqr", {"weights": "road-holding"}, timeout_s=0.0)
+    index = worker.set_gains("lqr", {"weights": "ride-heavy"}, run_id=run_id)
+    run = finish(worker, run_id, t, before=before)
+    (change,) = [e for e in run.events if e["kind"] == "gain_change"]
+    assert change["index"] == index and change["loop"] == "lqr"
+    sim = Simulator(scenario_from_mapping(scenario), RigConfig())
+    head = sim.advance(index)
+    sim.set_lqr_gain(np.array(change["gains"]["K"]))
+    assert np.array_equal(run.rows, np.vstack([head, sim.run().data]), equal_nan=True)
+    heavy = scenario_from_mapping(dict(scenario, controller={"kind": "lqr",
+                                                             "weights": "ride-heavy"}))
+    assert np.allclose(change["gains"]["K"], Simulator(heavy, RigConfig()).gain)
+
+
+def test_bad_scenario_or_pace_is_refused(worker: LoopWorker) -> None:
+    with pytest.raises(ParameterError, match="pace"):
+        worker.start_run(new_id(), preset("bump-lqr"), "slow")
+    with pytest.raises(ParameterError) as info:
+        worker.start_run(new_id(), {"duration_s": -1.0}, "fast")
+    assert info.value.field == "duration_s"
+    assert worker.running_run_id is None
+
+
+# -- live gains -------------------------------------------------------------------------
+
+
+def test_gain_change_acts_from_the_returned_index_exactly_as_offline(
+        worker: LoopWorker) -> None:
+    scenario = dict(preset("force-sine-0.5hz"), duration_s=1.0)
+    new = {"kp": 0.6, "ki": 60.0, "kd": 0.0}  # within what the gain gate accepts
+    run_id, t = new_id(), time.perf_counter()
+    worker.start_run(run_id, scenario, "realtime")
+    before = poll_until_index(worker, 300)
+    with pytest.raises(ParameterError, match=r"force_pid\.kp"):
+        worker.set_gains("force_pid", {"kp": -1.0})
+    with pytest.raises(ParameterError, match="no position loop"):  # from the simulator
+        worker.set_gains("position_pid", {"kp": 1.0})
+    with pytest.raises(NoRun):
+        worker.set_gains("force_pid", new, run_id=run_id + 1)
+    index = worker.set_gains("force_pid", new)
+    run = finish(worker, run_id, t, before=before)
+    (change,) = [e for e in run.events if e["kind"] == "gain_change"]
+    assert change["index"] == index and change["loop"] == "force_pid"
+    assert change["gains"]["kp"] == 0.6
+    assert 300 < index < 1001
+    sim = Simulator(scenario_from_mapping(scenario), RigConfig())
+    head = sim.advance(index)
+    assert sim.set_force_pid(PidGains(**new)) == index
+    expected = np.vstack([head, sim.run().data])
+    rows = run.rows
+    assert np.array_equal(rows, expected, equal_nan=True)
+    unchanged = offline(scenario)
+    assert np.array_equal(rows[:index], unchanged[:index], equal_nan=True)
+    assert not np.array_equal(rows[index + 1:], unchanged[index + 1:])  # the new kp acts
+
+
+# -- limits, a slow web side, a dying web side ------------------------------------------
+
+
+def test_a_limit_trip_ends_the_run_estopped_with_the_trip() -> None:
+    rig = RigConfig(limits=Limits(force_limit_N=1.0))
+    scenario = dict(preset("bump-lqr"), duration_s=2.0)
+    with LoopWorker(rig) as w:
+        run_id, t = new_id(), time.perf_counter()
+        w.start_run(run_id, scenario, "fast")
+        run = finish(w, run_id, t)
+        assert run.ended.status == "estopped"
+        assert run.ended.trip is not None and run.ended.trip["limit"] == "force_limit_N"
+        assert [e["kind"] for e in run.events] == ["trip"]
+        assert np.array_equal(run.rows, offline(scenario, rig), equal_nan=True)
+
+        # the loop process dies during a run: poll() ends that run "failed"
+        w.start_run(run_id + 1, scenario, "realtime")
+        before = poll_until_index(w, 10)
+        assert w.pid is not None
+        os.kill(w.pid, signal.SIGKILL)
+        dead = finish(w, run_id + 1, t, before=before)
+        assert dead.ended.status == "failed"
+        assert "loop process ended during the run" in str(dead.ended.error)
+        gone = time.perf_counter() + 1.0
+        while w.alive and time.perf_counter() < gone:
+            time.sleep(0.01)
+        assert not w.alive and w.running_run_id is None
+        with pytest.raises(WorkerGone):
+            w.start_run(run_id + 2, scenario, "fast")
+    w.close()  # idempotent
+    w.estop()  # still answers
+
+
+def test_a_diverging_state_ends_the_run_failed_with_the_reason() -> None:
+    rig = RigConfig(limits=Limits(force_limit_N=1e5, suspension_travel_limit_m=1.0))
+    scenario = {"name": "runaway", "controller": {"kind": "lqr", "K": [5000, 0, 0, 0]}}
+    with LoopWorker(rig) as w:
+        run_id, t = new_id(), time.perf_counter()
+        w.start_run(run_id, scenario, "fast")
+        run = finish(w, run_id, t)
+    assert run.ended.status == "failed" and run.ended.metrics is None
+    assert "diverged" in str(run.ended.error)
+    sim = Simulator(scenario_from_mapping(scenario), rig)
+    expected = sim.advance(sim.ticks)
+    assert sim.status == "diverged"
+    assert np.array_equal(run.rows, expected, equal_nan=True)
+
+
+def test_a_web_side_that_does_not_poll_for_2_s_delays_and_loses_nothing(
+        worker: LoopWorker) -> None:
+    scenario = dict(preset("bump-lqr"), duration_s=2.5)
+    expected = offline(scenario)
+    notes = []
+    for _ in range(ATTEMPTS):
+        run_id, t = new_id(), time.perf_counter()
+        worker.start_run(run_id, scenario, "realtime")
+        time.sleep(2.0)  # ≈ 350 KB of rows: five times what the pipe holds
+        run = finish(worker, run_id, t)
+        assert np.array_equal(run.rows, expected, equal_nan=True)
+        assert run.wall_s < 3.5
+        # A loop blocked on a full pipe would be about 1.6 s late.
+        assert run.final.lateness_max_ms < 250.0, lateness_note(run)
+        notes.append(lateness_note(run))
+        print(notes[-1])
+        if run.final.lateness_p99_ms < LATENESS_P99_MS:
+            break
+    else:
+        pytest.fail("lateness p99 >= 2 ms on every attempt: " + "; ".join(notes))
+
+
+HELPER = textwrap.dedent("""
+    import sys, time
+    from server.worker import LoopWorker
+    from sim.params import RigConfig
+    from sim.presets import preset
+
+    worker = LoopWorker(RigConfig())
+    worker.start()
+    if sys.argv[2] == "running":
+        worker.start_run(1, dict(preset("bump-lqr"), duration_s=60.0), "realtime")
+    with open(sys.argv[1], "w") as f:
+        f.write(str(worker.pid))
+    time.sleep(60.0)
+""")
+
+
+def _gone(pid: int) -> bool:
+    """No such process, or a zombie no one has reaped yet (it runs no more)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] in ("Z", "X")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("state", ["running", "idle"])
+def test_the_loop_process_ends_when_the_web_process_is_killed(tmp_path: Path,
+                                                              state: str) -> None:
+    pid_file = tmp_path / "loop.pid"
+    with subprocess.Popen([sys.executable, "-c", HELPER, str(pid_file), state]) as helper:
+        try:
+            deadline = time.perf_counter() + 120.0
+            while not pid_file.exists() or not pid_file.read_text():
+                assert helper.poll() is None, "the helper failed"
+                assert time.perf_counter() < deadline
+                time.sleep(0.05)
+            loop_pid = int(pid_file.read_text())
+            assert not _gone(loop_pid)
+            helper.send_signal(signal.SIGKILL)
+            helper.wait()
+            killed = time.perf_counter()
+            while not _gone(loop_pid) and time.perf_counter() - killed < 2.0:
+                time.sleep(0.01)
+            assert time.perf_counter() - killed < 1.0, "the loop process outlived the web side"
+        finally:
+            helper.kill()
+
+
+# -- the lateness histogram -------------------------------------------------------------
+
+
+def test_lateness_percentiles_within_the_bin_resolution() -> None:
+    lateness = Lateness(period_s=5e-4)
+    values = [i * 1e-6 for i in range(1, 1001)]  # 1 µs … 1 ms
+    for v in values:
+        lateness.add(v)
+    assert lateness.n == 1000 and lateness.max_s == 1e-3
+    assert lateness.overruns == 500  # more than one period (0.5 ms) late
+    for q, exact in ((0.5, 500e-6), (0.99, 990e-6)):
+        assert exact <= lateness.quantile_s(q) <= exact * 1.024
+    assert lateness.quantile_s(1.0) == 1e-3  # capped at the largest value
+    empty = Lateness(1e-3)
+    assert empty.quantile_s(0.99) == 0.0
+    empty.add(0.0)
+    assert empty.quantile_s(0.5) == 0.0
