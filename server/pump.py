@@ -78,6 +78,9 @@ class Pump(threading.Thread):
 
             text = protocol.run_started(info, COLUMNS, [UNITS[c] for c in COLUMNS],
                                         message.rate_hz)
+            # when tick 0 is due on the host's monotonic clock (time.perf_counter), so that a
+            # client on this host can measure each sample's delay from its tick
+            text["t0_monotonic_s"] = message.t0_s
             self._to_clients(protocol.dumps(text))
         elif isinstance(message, Event):
             self._commit()

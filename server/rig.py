@@ -18,7 +18,7 @@ from server.hub import StreamHub
 from server.pump import Pump
 from server.settings import Settings
 from server.store import Store
-from server.worker import LoopWorker, WorkerBusy
+from server.worker import LoopWorker, WorkerBusy, WorkerError
 from sim.params import RigConfig
 from sim.scenario import Scenario, scenario_from_mapping
 
@@ -37,6 +37,7 @@ class Rig:
         self.pump = Pump(self.worker, self.store, self.hub, loop)
         self._lock = threading.Lock()
         self._live: tuple[int, Scenario] | None = None
+        self._live_gains: dict[str, Any] = {}  # accepted live changes, for the gate
         self.pump.listeners.append(self._on_message)
         self.pump.start()
 
@@ -72,13 +73,17 @@ class Rig:
                 self.store.finish(run_id, "failed", None, "the rig was busy")
                 raise HTTPException(409, str(exc)) from exc
             self._live = (run_id, validated)
+            self._live_gains = {}
         return {"id": run_id, "status": "queued"}
 
     def stop_run(self, run_id: int) -> dict[str, Any]:
         with self._lock:
             if self._live is None or self._live[0] != run_id:
                 raise HTTPException(409, f"run {run_id} is not running")
-        self.worker.stop_run(run_id)
+        try:
+            self.worker.stop_run(run_id)
+        except WorkerError as exc:
+            raise HTTPException(409, str(exc)) from exc
         return {"id": run_id, "status": "stopped"}
 
     def estop(self) -> dict[str, Any]:
@@ -110,10 +115,15 @@ class Rig:
             applied = {"K": K}
         else:
             kwargs["skyhook_c_sky_Nspm"] = gains["c_sky_Nspm"]
-        verdict = check_gains(scenario, self.config, **kwargs)
+        # the gate judges the loop as it will be: earlier live changes, then this one
+        verdict = check_gains(scenario, self.config, **{**self._live_gains, **kwargs})
         if not verdict.stable:
             raise HTTPException(409, verdict.reason)
-        index = self.worker.set_gains(loop, applied, run_id=run_id)
+        try:
+            index = self.worker.set_gains(loop, applied, run_id=run_id)
+        except WorkerError as exc:
+            raise HTTPException(409, str(exc)) from exc
+        self._live_gains.update(kwargs)
         return {"loop": loop, "gains": applied, "index": index, "gate": verdict.reason}
 
     @property
