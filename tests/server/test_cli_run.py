@@ -327,3 +327,18 @@ def test_simulate_runs_as_a_program() -> None:
     assert result.returncode == 0, result.stderr
     doc = json.loads(result.stdout)
     assert doc["status"] == "finished" and doc["rms_acc_s"] > 0
+
+
+@pytest.mark.parametrize(("argv", "field"), [
+    (["serve", "--host", "0.0.0.0"], "refusing to bind 0.0.0.0"),
+    (["serve", "--port", "99999"], "port:"),
+    (["serve", "--port", "http"], "port:"),
+    (["serve", "--rig", "udp://127.0.0.1:9"], "rig:"),
+    (["serve", "--token", "short"], "token:"),
+])
+def test_serve_refuses_unsafe_or_bad_settings_in_one_line(
+        argv: list[str], field: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert field in err
