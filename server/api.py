@@ -69,9 +69,6 @@ class GainsRequest(BaseModel):
     skyhook: SkyhookRequest | None = None
 
 
-RunId = Annotated[int, Query(ge=1, le=MAX_RUN_ID)]
-
-
 @open_router.get("/health", summary="liveness and version")
 def health() -> dict[str, str]:
     from importlib.metadata import version
@@ -80,7 +77,9 @@ def health() -> dict[str, str]:
 
 
 @open_router.post("/estop", summary="emergency stop: actuator to zero within one tick")
-def estop(rig: RigDep) -> dict[str, Any]:
+async def estop(rig: RigDep) -> dict[str, Any]:
+    # async: answered on the event loop itself, never queued behind the thread pool that
+    # runs the other (blocking) handlers; rig.estop only writes shared memory
     return rig.estop()
 
 

@@ -16,6 +16,7 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from server.settings import Settings
@@ -23,6 +24,9 @@ from sim.errors import ParameterError
 from sim.params import RigConfig
 
 log = logging.getLogger("quartercar.server")
+MAX_BODY_BYTES = 8 * 1024 * 1024
+"""Largest request body: a samples road of 200 000 points fits (SPEC 10: bounded uploads)."""
+SCHEMA_PAGES = ("/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc")
 
 
 def load_rig_config(settings: Settings) -> RigConfig:
@@ -52,6 +56,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             rig.close()
 
     app = FastAPI(title="quartercar", version=_version(), lifespan=lifespan,
+                  max_body_size=MAX_BODY_BYTES,
                   description="Quarter-car active-suspension rig: runs, live stream, gains, "
                               "e-stop, analysis. Contract: SPEC sections 7-8.")
     app.state.settings = settings
@@ -61,7 +66,31 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api.router)
     app.include_router(stream.router)
     app.add_exception_handler(ParameterError, _parameter_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    if settings.token is not None:
+        app.middleware("http")(_guard_schema_pages)
     return app
+
+
+async def _guard_schema_pages(request: Request, call_next: Any) -> Any:
+    """With a token, FastAPI's own pages (/openapi.json, /docs, /redoc) need it too."""
+    from server.auth import COOKIE, token_ok
+
+    if request.url.path in SCHEMA_PAGES and not token_ok(
+            request.app.state.settings.token, request.headers.get("authorization"),
+            request.cookies.get(COOKIE)):
+        return JSONResponse(status_code=401, content={"detail": "operator token required"},
+                            headers={"WWW-Authenticate": "Bearer"})
+    return await call_next(request)
+
+
+async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """FastAPI's 422, without echoing the input: a NaN or a huge body must not come back
+    (a NaN cannot even be written as JSON)."""
+    assert isinstance(exc, RequestValidationError)
+    detail = [{k: v for k, v in err.items() if k in ("loc", "msg", "type")}
+              for err in exc.errors()]
+    return JSONResponse(status_code=422, content={"detail": detail})
 
 
 async def _stats_ticker(rig: Any, interval_s: float) -> None:
@@ -76,7 +105,8 @@ async def _stats_ticker(rig: Any, interval_s: float) -> None:
 
 async def _parameter_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, ParameterError)
-    loc = ["body", *exc.field.split(".")] if exc.field else ["body"]
+    where = "query" if request.method == "GET" else "body"
+    loc = [where, *exc.field.split(".")] if exc.field else [where]
     return JSONResponse(status_code=422, content={"detail": [
         {"loc": loc, "msg": str(exc), "type": "value_error"}]})
 

@@ -34,4 +34,4 @@ def require_token(request: Request) -> None:
 def websocket_token_ok(websocket: WebSocket) -> bool:
     expected = websocket.app.state.settings.token
     return token_ok(expected, websocket.headers.get("authorization"),
-                    websocket.cookies.get(COOKIE) or websocket.query_params.get("token"))
+                    websocket.cookies.get(COOKIE))

@@ -370,6 +370,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "settings"
         raise ParameterError(where, str(first["msg"]).removeprefix("Value error, ")) from exc
+    load_rig_file(args.rig_file)  # a bad rig file is one line here, not a traceback later
     if settings.rig != "sim":
         raise ParameterError("rig", "only 'sim' is available in this version (the hardware "
                              "loop over udp:// comes with the hardware issue)")
@@ -380,7 +381,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     app = create_app(settings)
 
-    print(f"quartercar: serving the dashboard and API on http://{settings.host}:{settings.port}"
+    print(f"quartercar: serving the API on http://{settings.host}:{settings.port}"
           f" (data in {settings.data})", file=sys.stderr, flush=True)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning",
                 ws_max_size=65536)

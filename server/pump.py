@@ -44,6 +44,7 @@ class Pump(threading.Thread):
                                       "lateness_p99_ms": None, "lateness_max_ms": None,
                                       "overruns": 0}
         self.listeners: list[Callable[[object], None]] = []
+        self.shutting_down = False  # set by the rig as the server stops
         self._pending: list[Rows] = []
         self._last_commit = time.monotonic()
         self._stopping = threading.Event()
@@ -93,7 +94,11 @@ class Pump(threading.Thread):
             self.stats = {k: v for k, v in asdict(message).items() if k != "run_id"}
         elif isinstance(message, RunEnded):
             self._commit()
-            if message.status != "estopped":  # an estop or trip event has been sent already
+            if self.shutting_down and message.status == "stopped":
+                message = RunEnded(message.run_id, "interrupted", message.metrics,
+                                   "the server stopped while the run was going", message.trip)
+            # an estop or trip event has been sent already; an interrupted run has none
+            if message.status not in ("estopped", "interrupted"):
                 last = max(self.store.sample_count(message.run_id) - 1, 0)
                 run = self.store.get_run(message.run_id) or {}
                 t = last / run["rate_hz"] if run.get("rate_hz") else 0.0

@@ -42,6 +42,8 @@ class Rig:
         self.pump.start()
 
     def close(self) -> None:
+        # a run cut short by the server stopping is "interrupted" (SPEC 7), not "stopped"
+        self.pump.shutting_down = True
         self.worker.close()
         self.pump.stop()
         self.pump.join(timeout=5.0)
@@ -72,6 +74,10 @@ class Rig:
             except WorkerBusy as exc:
                 self.store.finish(run_id, "failed", None, "the rig was busy")
                 raise HTTPException(409, str(exc)) from exc
+            except WorkerError as exc:  # the loop process is gone: say so, keep nothing live
+                self.store.finish(run_id, "failed", None, f"the rig's loop failed: {exc}")
+                raise HTTPException(503, f"the rig's loop is not running ({exc}); restart "
+                                    "the server") from exc
             self._live = (run_id, validated)
             self._live_gains = {}
         return {"id": run_id, "status": "queued"}
@@ -144,22 +150,12 @@ class Rig:
 
 
 def _lqr_gain(config: RigConfig, gains: dict[str, Any]) -> list[float]:
-    from sim.controller import lqr_gain
-    from sim.errors import ParameterError
-    from sim.lqr import LqrWeights
+    """K from a live LQR change, parsed exactly as a scenario's lqr controller is (one of K,
+    a weights name, or q_rattle/q_tire/r_force with ride-moderate for those left out)."""
+    from sim.controller import controller_from_mapping
 
-    if gains.get("K") is not None:
-        return [float(g) for g in gains["K"]]
-    if gains.get("weights") is not None:
-        weights = LqrWeights.named(gains["weights"])
-    else:
-        missing = [k for k in ("q_rattle", "q_tire", "r_force") if gains.get(k) is None]
-        if missing:
-            raise ParameterError(f"lqr.{missing[0]}", "is required: give K, a weights name, "
-                                 "or all of q_rattle, q_tire, r_force")
-        weights = LqrWeights(q_rattle=gains["q_rattle"], q_tire=gains["q_tire"],
-                             r_force=gains["r_force"])
-    return list(lqr_gain(config.mechanics, weights))
+    controller = controller_from_mapping({"kind": "lqr", **gains}, duration_s=1.0)
+    return [float(g) for g in controller.gain(config.mechanics)]
 
 
 def get_rig(request: Request) -> Rig:

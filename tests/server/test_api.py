@@ -182,8 +182,48 @@ def test_a_token_guards_every_route_but_health_and_estop(tmp_path: Path) -> None
                      ).status_code == 200
         c.cookies.set("quartercar_token", token)
         assert c.get("/api/presets").status_code == 200
+        c.cookies.clear()
+        assert c.get("/openapi.json").status_code == 401
+        assert c.get("/openapi.json", headers={"Authorization": f"Bearer {token}"}
+                     ).status_code == 200
 
 
 def test_a_public_bind_without_a_token_is_refused() -> None:
     with pytest.raises(ValueError, match="needs an operator token"):
         Settings(host="0.0.0.0")
+
+
+def test_non_finite_and_oversized_input_is_refused_without_a_500(client: TestClient) -> None:
+    r = client.post("/api/runs", content=b'{"scenario": {"duration_s": NaN}}',
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 422
+    run_id = client.post("/api/runs", json={"preset": "force-sine-0.5hz"}).json()["id"]
+    wait_running(client, run_id)
+    nan = client.patch(f"/api/runs/{run_id}/gains",
+                       content=b'{"force_pid": {"kp": NaN, "ki": 40, "kd": 0}}',
+                       headers={"content-type": "application/json"})
+    assert nan.status_code == 422
+    mixed = client.patch(f"/api/runs/{run_id}/gains",
+                         json={"lqr": {"weights": "ride-heavy", "K": [1, 2, 3, 4]}})
+    assert mixed.status_code in (409, 422)
+    client.post(f"/api/runs/{run_id}/stop")
+    wait_done(client, run_id)
+    huge = b'{"scenario": {"name": "' + b"x" * (9 * 1024 * 1024) + b'"}}'
+    r = client.post("/api/runs", content=huge, headers={"content-type": "application/json"})
+    assert r.status_code == 413
+
+
+def test_a_server_stopping_mid_run_leaves_it_interrupted(tmp_path: Path) -> None:
+    long = {"scenario": {"name": "cut-short", "road": {"kind": "sine", "amplitude_m": 0.001,
+                                                       "frequency_hz": 2.0},
+                         "duration_s": 30.0}}
+    with TestClient(create_app(Settings(data=tmp_path))) as c:
+        run_id = c.post("/api/runs", json=long).json()["id"]
+        wait_running(c, run_id)
+        time.sleep(0.3)
+    with TestClient(create_app(Settings(data=tmp_path))) as c:
+        run = c.get(f"/api/runs/{run_id}").json()
+        assert run["status"] == "interrupted"
+        assert run["error"] == "the server stopped while the run was going"
+        assert run["metrics"]["duration_s"] > 0.1  # closed by the stopping server itself
+        assert len(c.get(f"/api/runs/{run_id}/csv").text.splitlines()) > 100
