@@ -383,8 +383,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     print(f"quartercar: serving the API on http://{settings.host}:{settings.port}"
           f" (data in {settings.data})", file=sys.stderr, flush=True)
+    # no per-message deflate: compressing every 2 kB frame once per client cost ~15 % of a
+    # core for 50 clients and saved 30 % of the bytes (bench/stream_benchmark.py)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning",
-                ws_max_size=65536)
+                ws_max_size=65536, ws_per_message_deflate=False)
     return 0
 
 

@@ -55,7 +55,10 @@ class Pump(threading.Thread):
     def run(self) -> None:
         while not self._stopping.is_set():
             try:
-                for message in self.worker.poll(timeout_s=0.02):
+                messages = self.worker.poll(timeout_s=0.02)
+                if not messages and not self.worker.alive:
+                    time.sleep(0.1)  # the loop process is gone: poll returns at once; don't spin
+                for message in messages:
                     self._handle(message)
                 if self._pending and time.monotonic() - self._last_commit >= \
                         self.commit_interval_s:
