@@ -32,6 +32,7 @@ from sim.params import Sensors
     MAINS_N,
     MAINS_HZ,
     ADC_LSB,
+    ADC_INV_LSB,
     ADC_MAX_COUNT,
     TR_RANGE,
     TR_EXC,
@@ -39,8 +40,8 @@ from sim.params import Sensors
     ACC_SENS,
     ACC_RANGE,
     ACC_NOISE,
-) = range(12)
-N_SENSORS = 12
+) = range(13)
+N_SENSORS = 13
 
 _SPLITMIX_GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -60,6 +61,7 @@ def sensor_vector(s: Sensors) -> np.ndarray:
     v[MAINS_N] = s.mains_pickup_N
     v[MAINS_HZ] = s.mains_frequency_hz
     v[ADC_LSB] = s.adc_lsb_V
+    v[ADC_INV_LSB] = 1.0 / s.adc_lsb_V
     v[ADC_MAX_COUNT] = math.pow(2.0, s.adc_bits - 1.0)
     v[TR_RANGE] = s.transducer_range_m
     v[TR_EXC] = s.transducer_excitation_V
@@ -124,7 +126,7 @@ def normals5(rng: np.ndarray, table: np.ndarray) -> tuple[float, float, float, f
 def adc(u: float, sens: np.ndarray) -> float:
     """Quantise a voltage to the nearest ADC code, clipped to [−2^(b−1), 2^(b−1) − 1] counts."""
     top = sens[ADC_MAX_COUNT]
-    counts = math.floor(u / sens[ADC_LSB] + 0.5)
+    counts = math.floor(u * sens[ADC_INV_LSB] + 0.5)
     counts = min(max(counts, -top), top - 1.0)
     volts: float = counts * sens[ADC_LSB]
     return volts
