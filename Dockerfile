@@ -1,4 +1,5 @@
-# The rig server in a container: `quartercar serve` on 0.0.0.0:8000, runs stored in /data.
+# The dashboard and rig server in a container: `quartercar serve` on 0.0.0.0:8000, runs
+# stored in /data.
 #
 #   docker build -t quartercar .
 #   docker run -e QUARTERCAR_TOKEN=… -v quartercar-data:/data -p 8000:8000 --cap-add SYS_NICE quartercar
@@ -12,10 +13,14 @@ FROM python:3.11-slim
 WORKDIR /app
 COPY . .
 
-# The README's set-up (scripts/venv.sh): a venv in .venv and the project installed into it.
+# The README's set-up (scripts/venv.sh): a venv in .venv with the project installed into
+# it, and the dashboard's npm package (uPlot, from its lock file) in frontend/node_modules.
+RUN apt-get update && apt-get install -y --no-install-recommends nodejs npm \
+ && rm -rf /var/lib/apt/lists/*
 RUN python -m venv .venv \
  && .venv/bin/python -m pip install --no-cache-dir --upgrade pip \
- && .venv/bin/python -m pip install --no-cache-dir -e .
+ && .venv/bin/python -m pip install --no-cache-dir -e . \
+ && cd frontend && npm ci --no-audit --no-fund
 ENV PATH="/app/.venv/bin:$PATH" PYTHONUNBUFFERED=1
 
 # Compile the simulator once now, so that numba's cache (next to the source) is in the image

@@ -60,11 +60,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Quarter-car active-suspension rig: runs, live stream, gains, "
                               "e-stop, analysis. Contract: SPEC sections 7-8.")
     app.state.settings = settings
-    from server import api, stream
+    from server import api, frontend, stream
 
     app.include_router(api.open_router)
     app.include_router(api.router)
     app.include_router(stream.router)
+    frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     if settings.token is not None:

@@ -1,0 +1,114 @@
+// The HTTP API of docs/api.md, as small async functions. Paths are relative to the page, so
+// the dashboard also works behind a reverse proxy that serves it under a prefix.
+//
+// Every call resolves to the parsed JSON answer or throws an ApiError carrying the HTTP
+// status and the server's `detail` (a sentence for 404/409, a list of {loc, msg, type}
+// for 422). With an operator token on the server a 401 opens the token dialog once; the
+// token goes into the cookie the server reads (a browser cannot put headers on a
+// WebSocket), then the call is repeated.
+
+export const TOKEN_COOKIE = "quartercar_token";
+
+export class ApiError extends Error {
+  constructor(status, detail) {
+    super(typeof detail === "string" ? detail : `HTTP ${status}`);
+    this.status = status;
+    this.detail = detail;
+  }
+
+  /** The 422 entries as [{path: "road.height_m", msg}] (loc without "body"/"query"). */
+  fieldErrors() {
+    if (this.status !== 422 || !Array.isArray(this.detail)) return [];
+    return this.detail.map((d) => {
+      const loc = Array.isArray(d.loc) ? d.loc.slice(1) : [];
+      return { path: loc.map(String).join("."), msg: String(d.msg ?? "invalid") };
+    });
+  }
+}
+
+let askToken = null; // () => Promise<void>, set by the page
+let pendingToken = null;
+
+/** The page's way of asking the operator for the token (a dialog). */
+export function setTokenPrompt(fn) {
+  askToken = fn;
+}
+
+export function storeToken(token) {
+  const secure = location.protocol === "https:" ? "; Secure" : "";
+  document.cookie = `${TOKEN_COOKIE}=${encodeURIComponent(token)}; path=/; SameSite=Strict${secure}`;
+}
+
+/** Ask for the token once, however many calls got a 401 at the same time. */
+export function requestToken() {
+  if (askToken === null) return Promise.reject(new ApiError(401, "operator token required"));
+  if (pendingToken === null) {
+    pendingToken = askToken().finally(() => {
+      pendingToken = null;
+    });
+  }
+  return pendingToken;
+}
+
+async function call(method, path, body, retried = false) {
+  const init = { method, credentials: "same-origin", headers: {} };
+  if (body !== undefined) {
+    init.headers["Content-Type"] = "application/json";
+    init.body = JSON.stringify(body);
+  }
+  const res = await fetch(path, init);
+  if (res.status === 401 && !retried) {
+    await requestToken();
+    return call(method, path, body, true);
+  }
+  const text = await res.text();
+  let data = null;
+  if (text) {
+    try {
+      data = JSON.parse(text);
+    } catch {
+      data = text;
+    }
+  }
+  if (!res.ok) throw new ApiError(res.status, data && data.detail !== undefined ? data.detail : data);
+  return data;
+}
+
+function query(params) {
+  const q = new URLSearchParams();
+  for (const [k, v] of Object.entries(params)) if (v !== undefined && v !== null && v !== "") q.set(k, v);
+  const s = q.toString();
+  return s ? `?${s}` : "";
+}
+
+export const api = {
+  health: () => call("GET", "api/health"),
+  presets: () => call("GET", "api/presets"),
+  params: () => call("GET", "api/params"),
+  runs: (limit = 100) => call("GET", `api/runs${query({ limit })}`),
+  run: (id) => call("GET", `api/runs/${id}`),
+  csvUrl: (id) => `api/runs/${id}/csv`,
+  async csv(id) {
+    const res = await fetch(`api/runs/${id}/csv`, { credentials: "same-origin" });
+    if (!res.ok) throw new ApiError(res.status, `CSV of run ${id}: HTTP ${res.status}`);
+    return res.text();
+  },
+  start: (body) => call("POST", "api/runs", body),
+  stop: (id) => call("POST", `api/runs/${id}/stop`),
+  gains: (id, body) => call("PATCH", `api/runs/${id}/gains`, body),
+  stats: () => call("GET", "api/stats"),
+  modes: () => call("GET", "api/modes"),
+  lqr: (weights) => call("GET", `api/lqr${query(weights)}`),
+  bode: (weights, range) => call("GET", `api/bode${query({ ...weights, ...range })}`),
+  /** No token needed, never queued behind anything: keepalive lets it leave even as the page closes. */
+  async estop() {
+    const res = await fetch("api/estop", { method: "POST", keepalive: true });
+    if (!res.ok) throw new ApiError(res.status, `e-stop: HTTP ${res.status}`);
+    return res.json();
+  },
+};
+
+/** The run statuses of docs/api.md; the first two hold the rig. */
+export const LIVE_STATUSES = new Set(["queued", "running"]);
+/** How a run's end event names its final status. */
+export const END_EVENTS = { finished: "finished", stopped: "stopped", failed: "failed", estop: "estopped", trip: "estopped" };

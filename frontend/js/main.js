@@ -1,0 +1,239 @@
+// The dashboard's wiring: builds the parts, connects the live stream to them and keeps the
+// page's idea of the current run (session.js) up to date from every source.
+//
+//   api.js       the HTTP API            stream.js   the qcs1 WebSocket stream
+//   live.js      the live plots          controls.js preset, editor, start/stop, e-stop
+//   plots.js     overlay, Bode, helpers
+//   editor.js    the scenario form       tuning.js   live gains
+//   runs.js      history, CSV, overlay   analysis.js Bode, modes, LQR
+//   health.js    loop statistics         session.js  the run being followed
+
+import { api, END_EVENTS, requestToken, setTokenPrompt, storeToken } from "./api.js";
+import { Analysis } from "./analysis.js";
+import { Controls } from "./controls.js";
+import { Health } from "./health.js";
+import { LiveView } from "./live.js";
+import { RunList } from "./runs.js";
+import { Session } from "./session.js";
+import { Stream } from "./stream.js";
+import { Tuning } from "./tuning.js";
+
+const $ = (id) => document.getElementById(id);
+const UPLOT_MISSING = "uPlot missing: run ./run once";
+const POLL_MS = 2000;
+
+async function loadUplot() {
+  try {
+    const mod = await import("../vendor/uplot/uPlot.esm.js");
+    return typeof mod.default === "function" ? mod.default : null;
+  } catch {
+    return null;
+  }
+}
+
+function banner(text) {
+  const b = $("banner");
+  b.textContent = text;
+  b.hidden = text === "";
+}
+
+let toastTimer = null;
+function toast(text, bad = false) {
+  const t = $("toast");
+  t.textContent = text;
+  t.className = bad ? "toast bad" : "toast";
+  t.hidden = false;
+  clearTimeout(toastTimer);
+  toastTimer = setTimeout(() => {
+    t.hidden = true;
+  }, bad ? 10000 : 4000);
+}
+
+const uPlot = await loadUplot();
+const messages = new Set();
+if (uPlot === null) messages.add(`${UPLOT_MISSING} (the plots are off; everything else works).`);
+const showMessages = () => banner([...messages].join(" "));
+showMessages();
+
+const session = new Session();
+const stream = new Stream();
+const health = new Health($("loop-stats"));
+const live = new LiveView($("live-plot"), uPlot, { windowS: 10 });
+if (uPlot === null) $("live-plot").append(Object.assign(document.createElement("p"), { className: "plot-missing", textContent: UPLOT_MISSING }));
+
+const controls = new Controls({
+  preset: $("preset"), presetInfo: $("preset-info"), editorBox: $("editor-box"), form: $("editor"),
+  edited: $("edited"), pace: $("pace"), paceError: $("pace-err"), start: $("start"), stop: $("stop"),
+  estop: $("estop"), startError: $("start-error"),
+}, session, toast);
+
+const tuning = new Tuning({
+  loop: $("tune-loop"), kp: $("gain-kp"), ki: $("gain-ki"), kd: $("gain-kd"), weights: $("lqr-weights"),
+  csky: $("c-sky"), msg: $("tune-msg"), log: $("gain-log"),
+  units: { kp: $("unit-kp"), ki: $("unit-ki"), kd: $("unit-kd") },
+});
+
+const unitsByChannel = () => {
+  const cur = stream.current;
+  return cur ? Object.fromEntries(cur.channels.map((c, i) => [c, cur.units[i]])) : {};
+};
+const runs = new RunList({
+  body: $("run-list"), compare: $("compare"), refresh: $("refresh-runs"), channel: $("overlay-channel"),
+  msg: $("runs-msg"), area: $("compare-area"), overlay: $("overlay-plot"), metrics: $("compare-metrics"),
+}, uPlot, {
+  units: unitsByChannel,
+  onRuns: (list) => {
+    const mine = session.run && list.find((r) => r.id === session.run.id);
+    if (mine) session.update({ id: mine.id, name: mine.name, status: mine.status });
+  },
+});
+
+const analysis = new Analysis({
+  form: $("analysis-form"), weights: $("an-weights"), custom: $("an-custom"), which: $("an-which"),
+  q_rattle: $("an-q_rattle"), q_tire: $("an-q_tire"), r_force: $("an-r_force"), plot: $("bode-plot"),
+  modes: $("modes"), lqr: $("lqr"),
+  errors: { q_rattle: $("an-q_rattle-err"), q_tire: $("an-q_tire-err"), r_force: $("an-r_force-err"), all: $("an-err") },
+}, uPlot);
+
+// ---- tabs (arrow keys move between them, as the ARIA tabs pattern has it)
+const tabs = [["tab-live", "view-live"], ["tab-runs", "view-runs"], ["tab-analysis", "view-analysis"]];
+function selectTab(tabId, focus = false) {
+  for (const [t, v] of tabs) {
+    const on = t === tabId;
+    $(t).setAttribute("aria-selected", String(on));
+    $(t).tabIndex = on ? 0 : -1;
+    $(v).hidden = !on;
+  }
+  if (focus) $(tabId).focus();
+  if (tabId === "tab-live") live.shown();
+  if (tabId === "tab-runs") runs.refresh();
+  if (tabId === "tab-analysis") analysis.show();
+}
+tabs.forEach(([t], i) => {
+  $(t).addEventListener("click", () => selectTab(t));
+  $(t).addEventListener("keydown", (e) => {
+    const step = e.key === "ArrowRight" ? 1 : e.key === "ArrowLeft" ? -1 : 0;
+    if (step !== 0) selectTab(tabs[(i + step + tabs.length) % tabs.length][0], true);
+  });
+});
+
+$("window").addEventListener("change", (e) => live.setWindow(Number(e.target.value)));
+$("hold").addEventListener("change", (e) => live.setHold(e.target.checked));
+
+// ---- the operator token, asked once when the server wants one
+setTokenPrompt(() => new Promise((resolve) => {
+  const dialog = $("token-dialog");
+  const form = $("token-form");
+  const done = () => {
+    storeToken($("token-input").value.trim());
+    form.removeEventListener("submit", done);
+    resolve();
+    stream.reconnect();
+  };
+  form.addEventListener("submit", done);
+  // not modal: the e-stop button stays usable while the dialog is open
+  if (!dialog.open) dialog.show();
+  $("token-input").focus();
+}));
+
+// ---- the run being followed
+function renderStatus(run) {
+  const node = $("run-status");
+  const word = run === null ? "idle" : run.status;
+  node.className = `pill st-${word}`;
+  node.replaceChildren(Object.assign(document.createElement("b"), { className: "word", textContent: word }),
+    run === null ? "" : ` run ${run.id} · ${run.name}`);
+  node.dataset.status = word;
+}
+
+session.onChange((run, prev) => {
+  renderStatus(run);
+  const isNew = prev === null || prev.id !== run.id;
+  if (session.live && (isNew || !tuning.runId)) {
+    tuning.load(run.id).then((events) => {
+      for (const ev of events) markEvent(ev);
+    });
+  }
+  if (!session.live) {
+    tuning.end(run.status);
+    runs.refresh();
+  }
+  if (isNew) runs.refresh();
+});
+
+function markEvent(ev) {
+  if (ev.kind === "gain_change") {
+    tuning.applyEvent(ev);
+    live.addMarker(ev.index, tuning.label(ev), "#7c3aed");
+  } else if (ev.kind in END_EVENTS) {
+    live.addMarker(ev.index, ev.kind === "trip" ? `trip: ${ev.limit}` : ev.kind, ev.kind === "finished" ? "#047857" : "#b91c1c");
+  }
+}
+
+async function checkRun() {
+  const run = session.run;
+  if (run === null) return;
+  try {
+    const r = await api.run(run.id);
+    session.update({ id: r.id, name: r.name, status: r.status });
+  } catch {
+    // unreachable now; the stream's reconnect brings it back
+  }
+}
+
+setInterval(() => {
+  if (session.live) checkRun();
+}, POLL_MS);
+
+// ---- what the page needs from the server, again after it comes back
+async function loadBasics() {
+  try {
+    if (!controls.loaded) await controls.loadPresets();
+    api.params().then((p) => live.setLimits(p)).catch(() => {});
+    api.stats().then((s) => health.update(s)).catch(() => {});
+    messages.delete("The server does not answer.");
+  } catch (err) {
+    if (err.status === undefined) messages.add("The server does not answer.");
+  }
+  showMessages();
+  runs.refresh();
+}
+
+// ---- the stream
+const connection = $("connection");
+stream.on("state", ({ connected }) => {
+  connection.textContent = connected ? "connected" : "disconnected: reconnecting…";
+  connection.className = `pill ${connected ? "conn-ok" : "conn-down"}`;
+  connection.dataset.state = connected ? "connected" : "disconnected";
+  connection.dataset.hellos = String(stream.hellos);
+});
+stream.on("hello", (msg) => {
+  if (msg.run) {
+    live.configure(msg);
+    session.update({ id: msg.run.id, name: msg.run.name, status: "running" });
+  } else if (session.live) {
+    checkRun(); // it ended while we were away (or the server restarted: interrupted)
+  }
+  loadBasics();
+});
+stream.on("run_started", (msg) => {
+  live.configure(msg);
+  session.update({ id: msg.run.id, name: msg.run.name, status: "running" });
+});
+stream.on("event", (ev) => {
+  if (session.run === null || ev.run === session.run.id) markEvent(ev);
+  if (ev.kind in END_EVENTS) session.update({ id: ev.run, status: END_EVENTS[ev.kind] });
+});
+stream.on("stats", (msg) => health.update(msg));
+stream.on("frame", (frame) => {
+  live.push(frame);
+  if (frame.gap > 0) health.setLost(stream.lostSamples);
+});
+stream.on("unauthorized", () => {
+  requestToken().catch(() => {});
+});
+stream.on("protocol_error", ({ message }) => console.warn("stream:", message));
+
+renderStatus(null);
+loadBasics();
+stream.start();
