@@ -18,19 +18,17 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from live_server import Server
 
 from server import protocol
 from server.frontend import UPLOT_MISSING, mount_frontend
 from sim.simulator import COLUMNS
-
-if TYPE_CHECKING:
-    from conftest import Server
 
 pytestmark = pytest.mark.browser
 

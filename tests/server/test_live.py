@@ -8,19 +8,15 @@ from __future__ import annotations
 import io
 import json
 import os
-import signal
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx2 as httpx
 import numpy as np
 import pytest
-from websockets.sync.client import ClientConnection, connect
+from live_server import Server
+from websockets.sync.client import ClientConnection
 
 from server import protocol
 from server.tracecsv import write_trace_csv
@@ -31,62 +27,10 @@ from sim.simulator import COLUMNS, simulate
 pytestmark = pytest.mark.slow
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Server:
-    """`python -m server.cli serve` on a free loopback port, with its data folder."""
-
-    def __init__(self, data: Path) -> None:
-        self.data = data
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
-             "--data", str(data)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                err = self.proc.stderr.read() if self.proc.stderr else ""
-                raise AssertionError(f"server exited: {err}")
-            try:
-                if httpx.get(f"{self.url}/api/health", timeout=0.5).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        raise AssertionError("server did not come up")
-
-    def get(self, path: str, **kw: Any) -> httpx.Response:
-        return httpx.get(self.url + path, timeout=10.0, **kw)
-
-    def post(self, path: str, **kw: Any) -> httpx.Response:
-        return httpx.post(self.url + path, timeout=10.0, **kw)
-
-    def stream(self) -> ClientConnection:
-        return connect(f"ws://127.0.0.1:{self.port}/api/stream", max_size=2**24)
-
-    def kill(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.kill()
-        if self.proc.stderr:
-            self.proc.stderr.close()
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     s = Server(tmp_path_factory.mktemp("live") / "data")
+    s.start()
     try:
         yield s
     finally:
@@ -166,6 +110,7 @@ def test_a_live_run_streams_every_sample_paced_and_its_csv_equals_simulate(
 def test_kill_9_mid_run_then_restart_leaves_an_interrupted_run(tmp_path: Path) -> None:
     data = tmp_path / "data"
     first = Server(data)
+    first.start()
     try:
         long = {"scenario": {"name": "long", "road": {"kind": "sine", "amplitude_m": 0.002,
                                                       "frequency_hz": 3.0},
@@ -179,6 +124,7 @@ def test_kill_9_mid_run_then_restart_leaves_an_interrupted_run(tmp_path: Path) -
     finally:
         first.stop()
     second = Server(data)
+    second.start()
     try:
         run = second.get(f"/api/runs/{run_id}").json()
         assert run["status"] == "interrupted"
