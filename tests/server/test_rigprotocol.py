@@ -1,0 +1,408 @@
+"""The rig I/O protocol qcr1: byte layout, round trips, garbage, sequence numbers, the doc.
+
+Expected bytes are built here with struct.pack from docs/rig-protocol.md's tables,
+independently of server.rigprotocol's Struct objects.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import re
+import struct
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from server import rigprotocol as rp
+from server.rigprotocol import (
+    Command,
+    Hello,
+    RigProtocolError,
+    Sample,
+    Truth,
+    decode,
+    encode,
+    seq_newer,
+)
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "rig-protocol.md"
+U32 = 2**32 - 1
+U64 = 2**64 - 1
+
+
+def head(kind: int, flags: int, seq: int, stamp: int) -> bytes:
+    return (
+        b"QCR1"
+        + struct.pack("<B", 1)
+        + struct.pack("<B", kind)
+        + struct.pack("<HIQ", flags, seq, stamp)
+    )
+
+
+# The messages of the doc's worked examples.
+COMMAND = Command(
+    seq=42, timestamp_ns=1_000_000_000, duty=-0.5, enable=True, estop=False, watchdog_ms=50
+)
+SAMPLE = Sample(
+    seq=7,
+    timestamp_ns=1_000_250_000,
+    command_seq=42,
+    counts=(1234, -20, 32767),
+    driver_enabled=True,
+)
+SAMPLE_TRUTH = dataclasses.replace(
+    SAMPLE, truth=Truth(zsusp=0.001, vs=-0.02, zt=0.0005, vu=0.1, i_coil=1.5)
+)
+HELLO = Hello(
+    seq=0,
+    timestamp_ns=5,
+    agent="virtual",
+    channels=("f_meas", "zsusp", "acc_s"),
+    adc_bits=16,
+    adc_range_V=10.0,
+)
+
+
+# --- byte layout -------------------------------------------------------------------------
+
+
+def test_header_is_20_bytes() -> None:
+    assert rp.HEADER_SIZE == rp.HEADER.size == len(head(1, 0, 0, 0)) == 20
+
+
+def test_command_has_the_documented_bytes() -> None:
+    expected = head(1, 0b01, 42, 1_000_000_000) + struct.pack("<h", -16384) + struct.pack("<H", 50)
+    assert encode(COMMAND) == expected
+    assert len(expected) == 24
+    full = Command(seq=U32, timestamp_ns=U64, duty=1.0, enable=False, estop=True, watchdog_ms=1000)
+    assert encode(full) == head(1, 0b10, U32, U64) + struct.pack("<hH", 32767, 1000)
+    reverse = dataclasses.replace(full, duty=-1.0)
+    assert encode(reverse)[20:22] == struct.pack("<h", -32767)
+
+
+def test_sample_has_the_documented_bytes() -> None:
+    body = struct.pack("<I", 42) + bytes([3, 0, 0, 0]) + struct.pack("<3i", 1234, -20, 32767)
+    assert encode(SAMPLE) == head(2, 0b1000, 7, 1_000_250_000) + body
+    truth = struct.pack("<5d", 0.001, -0.02, 0.0005, 0.1, 1.5)
+    assert encode(SAMPLE_TRUTH) == head(2, 0b10_1000, 7, 1_000_250_000) + body + truth
+    every = dataclasses.replace(
+        SAMPLE, watchdog_tripped=True, limit_tripped=True, estopped=True, stale=True
+    )
+    assert encode(every)[6:8] == struct.pack("<H", 0b1_1111)
+
+
+def test_hello_has_the_documented_bytes() -> None:
+    body = bytes([1, 16, 3, 0]) + struct.pack("<d", 10.0)
+    names = b"\x06f_meas" + b"\x05zsusp" + b"\x05acc_s"
+    assert encode(HELLO) == head(3, 0, 0, 5) + body + names
+    sysfs = dataclasses.replace(HELLO, agent="sysfs")
+    assert encode(sysfs)[20] == 2
+
+
+def test_duty_rounds_to_the_nearest_count() -> None:
+    assert dataclasses.replace(COMMAND, duty=1 / 32767 * 0.49).duty_counts == 0
+    assert dataclasses.replace(COMMAND, duty=1 / 32767 * 0.51).duty_counts == 1
+    assert dataclasses.replace(COMMAND, duty=-0.25).duty_counts == -8192
+
+
+@pytest.mark.parametrize("message", [COMMAND, SAMPLE, SAMPLE_TRUTH, HELLO])
+def test_the_worked_examples_of_the_doc_are_real_output(message: rp.Message) -> None:
+    text = DOC.read_text(encoding="utf-8")
+    assert encode(message).hex(" ") in text.replace("\n", " ")
+
+
+def test_doc_names_every_flag_and_the_calibration_fields() -> None:
+    text = DOC.read_text(encoding="utf-8")
+    for name in (
+        "CMD_ENABLE",
+        "CMD_ESTOP",
+        "ST_WATCHDOG_TRIPPED",
+        "ST_LIMIT_TRIPPED",
+        "ST_ESTOPPED",
+        "ST_DRIVER_ENABLED",
+        "ST_STALE",
+        "ST_TRUTH",
+    ):
+        assert f"`{name}`" in text
+        value = getattr(rp, name)
+        assert f"0x{value:04x}" in text
+    for field in (
+        "adc_bits",
+        "adc_range_V",
+        "load_cell_capacity_N",
+        "load_cell_sensitivity_mV_per_V",
+        "load_cell_excitation_V",
+        "amplifier_gain_resistor_ohm",
+        "transducer_range_m",
+        "transducer_excitation_V",
+        "accelerometer_sensitivity_V_per_m_per_s2",
+    ):
+        assert f"`{field}`" in text
+    assert "simulation truth, never present on hardware" in text
+
+
+def test_doc_fields_are_real_sensors_fields() -> None:
+    from sim.params import Sensors
+
+    names = {f.name for f in dataclasses.fields(Sensors)}
+    for field in (
+        "adc_bits",
+        "adc_range_V",
+        "load_cell_capacity_N",
+        "load_cell_sensitivity_mV_per_V",
+        "load_cell_excitation_V",
+        "amplifier_gain_resistor_ohm",
+        "transducer_range_m",
+        "transducer_excitation_V",
+        "accelerometer_sensitivity_V_per_m_per_s2",
+    ):
+        assert field in names
+
+
+# --- round trips -------------------------------------------------------------------------
+
+seqs = st.integers(0, U32)
+stamps = st.integers(0, U64)
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+commands = st.builds(
+    Command,
+    seq=seqs,
+    timestamp_ns=stamps,
+    duty=st.floats(-1.0, 1.0),
+    enable=st.booleans(),
+    estop=st.booleans(),
+    watchdog_ms=st.integers(1, 1000),
+)
+truths = st.builds(Truth, zsusp=finite, vs=finite, zt=finite, vu=finite, i_coil=finite)
+samples = st.builds(
+    Sample,
+    seq=seqs,
+    timestamp_ns=stamps,
+    command_seq=seqs,
+    counts=st.lists(st.integers(-(2**31), 2**31 - 1), min_size=1, max_size=64).map(tuple),
+    watchdog_tripped=st.booleans(),
+    limit_tripped=st.booleans(),
+    estopped=st.booleans(),
+    driver_enabled=st.booleans(),
+    stale=st.booleans(),
+    truth=st.none() | truths,
+)
+names = st.from_regex(r"[A-Za-z0-9_.\-]{1,32}", fullmatch=True)
+hellos = st.builds(
+    Hello,
+    seq=seqs,
+    timestamp_ns=stamps,
+    agent=st.sampled_from(["virtual", "sysfs"]),
+    channels=st.lists(names, min_size=1, max_size=64, unique=True).map(tuple),
+    adc_bits=st.integers(1, 32),
+    adc_range_V=st.floats(0.0, 100.0, exclude_min=True),
+)
+
+
+@given(commands)
+def test_command_round_trip(message: Command) -> None:
+    data = encode(message)
+    back = decode(data)
+    assert isinstance(back, Command)
+    assert back.duty_counts == message.duty_counts
+    assert abs(back.duty - message.duty) <= 0.5 / 32767 + 1e-12
+    assert dataclasses.replace(back, duty=message.duty) == message
+    assert encode(back) == data
+
+
+@given(samples)
+def test_sample_round_trip(message: Sample) -> None:
+    data = encode(message)
+    assert decode(data) == message
+    assert decode(bytearray(data)) == message
+    assert decode(memoryview(data)) == message
+
+
+@given(hellos)
+def test_hello_round_trip(message: Hello) -> None:
+    assert decode(encode(message)) == message
+
+
+def test_zero_duty_keeps_no_sign() -> None:
+    back = decode(encode(dataclasses.replace(COMMAND, duty=-0.0)))
+    assert isinstance(back, Command)
+    assert back.duty == 0.0 and encode(back)[20:22] == b"\x00\x00"
+
+
+# --- garbage -----------------------------------------------------------------------------
+
+
+def expect_error(data: bytes) -> None:
+    """Garbage raises RigProtocolError only; what does decode has exactly one wire form."""
+    with contextlib.suppress(RigProtocolError):
+        assert encode(decode(data)) == data
+
+
+@given(st.binary(max_size=400))
+def test_random_bytes_raise_only_rig_protocol_error(data: bytes) -> None:
+    expect_error(data)
+    expect_error(b"QCR1\x01" + data)
+    for kind in (1, 2, 3):
+        expect_error(b"QCR1\x01" + bytes([kind]) + data)
+
+
+@given(st.sampled_from([encode(m) for m in (COMMAND, SAMPLE, SAMPLE_TRUTH, HELLO)]), st.data())
+def test_truncations_and_bit_flips(data: bytes, draw: st.DataObject) -> None:
+    cut = draw.draw(st.integers(0, len(data) - 1))
+    with pytest.raises(RigProtocolError):
+        decode(data[:cut])
+    with pytest.raises(RigProtocolError, match="must be"):
+        decode(data + b"\x00")
+    bit = draw.draw(st.integers(0, 8 * len(data) - 1))
+    flipped = bytearray(data)
+    flipped[bit // 8] ^= 1 << (bit % 8)
+    expect_error(bytes(flipped))
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b"", "too short: 0 bytes"),
+        (b"QCR2" + encode(COMMAND)[4:], "wrong magic"),
+        (encode(COMMAND)[:4] + b"\x02" + encode(COMMAND)[5:], "unsupported protocol version 2"),
+        (head(9, 0, 0, 0), "unknown message type 9"),
+        (head(1, 0b100, 0, 0) + struct.pack("<hH", 0, 50), "unknown flag bits 0x0004"),
+        (head(1, 0, 0, 0) + struct.pack("<hH", -32768, 50), "duty counts must be >= -32767"),
+        (head(1, 0, 0, 0) + struct.pack("<hH", 0, 0), "watchdog_ms must be >= 1 and <= 1000"),
+        (head(1, 0, 0, 0) + struct.pack("<hH", 0, 1001), "watchdog_ms"),
+        (head(1, 0, 0, 0) + struct.pack("<h", 0), "a command must be 24 bytes, got 22"),
+        (head(2, 1 << 6, 0, 0) + struct.pack("<IB3xi", 0, 1, 0), "unknown flag bits 0x0040"),
+        (head(2, 0, 0, 0) + struct.pack("<IB3x", 0, 0), "n_channels must be 1 to 64, got 0"),
+        (head(2, 0, 0, 0) + struct.pack("<IB3x", 0, 65) + bytes(260), "n_channels"),
+        (head(2, 0, 0, 0) + struct.pack("<IBBxxi", 0, 1, 1, 0), "reserved bytes 25-27"),
+        (head(2, 0, 0, 0) + struct.pack("<IB3x2i", 0, 1, 0, 0), "a sample of 1 channels must"),
+        (head(2, 0x20, 0, 0) + struct.pack("<IB3xi", 0, 1, 0), "with truth must be"),
+        (
+            head(2, 0x20, 0, 0) + struct.pack("<IB3xi5d", 0, 1, 0, 0, math.nan, 0, 0, 0),
+            "truth.vs must be finite",
+        ),
+        (head(3, 1, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, 10.0) + b"\x01a", "a hello has"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 3, 16, 1, 10.0) + b"\x01a", "agent kind"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBBd", 1, 16, 1, 1, 10.0) + b"\x01a", "byte 23"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 0, 1, 10.0) + b"\x01a", "adc_bits"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 33, 1, 10.0) + b"\x01a", "adc_bits"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, 0.0) + b"\x01a", "adc_range_V"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, math.inf) + b"\x01a", "finite"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 0, 10.0), "channels must be 1 to"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 2, 10.0) + b"\x01a", "before channel 1"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, 10.0) + b"\x05ab", "inside the name"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, 10.0) + b"\x00", "channels[0]"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, 10.0) + b"\x01\xe9", "channels[0]"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 2, 10.0) + b"\x01a\x01a", "distinct"),
+        (head(3, 0, 0, 0) + struct.pack("<BBBxd", 1, 16, 1, 10.0) + b"\x01ab", "a hello of 1"),
+    ],
+)
+def test_decode_names_what_is_wrong(data: bytes, message: str) -> None:
+    with pytest.raises(RigProtocolError, match=re.escape(message)):
+        decode(data)
+
+
+def test_decode_refuses_what_is_not_bytes() -> None:
+    with pytest.raises(RigProtocolError, match="must be bytes, got str"):
+        decode("QCR1")  # type: ignore[arg-type]
+    with pytest.raises(RigProtocolError, match="contiguous"):
+        decode(memoryview(bytes(40))[::2])
+    assert issubclass(RigProtocolError, ValueError)
+
+
+# --- building messages refuses what cannot be encoded ------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"seq": -1}, "seq must be >= 0"),
+        ({"seq": U32 + 1}, "seq must be >= 0 and <= 4294967295"),
+        ({"timestamp_ns": U64 + 1}, "timestamp_ns"),
+        ({"seq": 1.0}, "seq must be an integer"),
+        ({"seq": True}, "seq must be an integer"),
+        ({"duty": 1.0001}, "duty must be >= -1 and <= 1"),
+        ({"duty": math.nan}, "duty must be finite"),
+        ({"duty": "0.5"}, "duty must be a number"),
+        ({"enable": 1}, "enable must be a bool"),
+        ({"estop": None}, "estop must be a bool"),
+        ({"watchdog_ms": 0}, "watchdog_ms must be >= 1 and <= 1000"),
+    ],
+)
+def test_command_refuses(change: dict[str, Any], message: str) -> None:
+    with pytest.raises(RigProtocolError, match=message):
+        dataclasses.replace(COMMAND, **change)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"counts": [1]}, "counts must be a tuple"),
+        ({"counts": ()}, "1 to 64 channels, got 0"),
+        ({"counts": (0,) * 65}, "got 65"),
+        ({"counts": (2**31,)}, r"counts\[0\] must be >= -2147483648 and <= 2147483647"),
+        ({"counts": (1.5,)}, "must be an integer"),
+        ({"command_seq": -1}, "command_seq"),
+        ({"stale": 0}, "stale must be a bool"),
+        ({"truth": (0, 0, 0, 0, 0)}, "truth must be a Truth"),
+    ],
+)
+def test_sample_refuses(change: dict[str, Any], message: str) -> None:
+    with pytest.raises(RigProtocolError, match=message):
+        dataclasses.replace(SAMPLE, **change)
+    with pytest.raises(RigProtocolError, match=r"truth\.i_coil must be finite"):
+        Truth(0.0, 0.0, 0.0, 0.0, math.inf)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"agent": "udp"}, "agent must be one of virtual, sysfs"),
+        ({"channels": ["a"]}, "channels must be a tuple"),
+        ({"channels": ()}, "channels must be 1 to 64"),
+        ({"channels": ("a b",)}, r"channels\[0\]"),
+        ({"channels": ("x" * 33,)}, r"channels\[0\]"),
+        ({"channels": ("a", "a")}, "distinct"),
+        ({"adc_bits": 0}, "adc_bits must be >= 1 and <= 32"),
+        ({"adc_range_V": -10.0}, "adc_range_V must be > 0 and <= 100"),
+    ],
+)
+def test_hello_refuses(change: dict[str, Any], message: str) -> None:
+    with pytest.raises(RigProtocolError, match=message):
+        dataclasses.replace(HELLO, **change)
+
+
+def test_encode_refuses_other_objects() -> None:
+    with pytest.raises(RigProtocolError, match="not a qcr1 message: dict"):
+        encode({})  # type: ignore[arg-type]
+
+
+# --- sequence numbers --------------------------------------------------------------------
+
+
+def test_seq_newer_across_the_wrap() -> None:
+    assert seq_newer(1, 0)
+    assert not seq_newer(0, 1)
+    assert not seq_newer(5, 5)
+    assert seq_newer(0, U32)
+    assert seq_newer(3, U32 - 2)
+    assert not seq_newer(U32, 0)
+    assert seq_newer(2**31 - 1, 0)
+    assert not seq_newer(2**31, 0) and not seq_newer(0, 2**31)  # ambiguous: neither
+    with pytest.raises(RigProtocolError, match="a must be >= 0"):
+        seq_newer(-1, 0)
+    with pytest.raises(RigProtocolError, match="b must be"):
+        seq_newer(0, U32 + 1)
+
+
+@given(seqs, st.integers(1, 2**31 - 1))
+def test_seq_newer_is_antisymmetric_within_half_the_space(b: int, step: int) -> None:
+    a = (b + step) % 2**32
+    assert seq_newer(a, b)
+    assert not seq_newer(b, a)
