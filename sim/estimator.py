@@ -1,0 +1,154 @@
+"""Steady-state Kalman filter on the linear design model (issue 5: the rig measures positions,
+accelerations and force, not velocities).
+
+Plant (sim.linear, state x = [zsusp, żs, zt, żu]): ẋ = A·x + B·Fa + L·żr, with the road
+velocity żr taken as continuous white noise of intensity q_road [m²/s]
+(E[żr(t)·żr(t')] = q_road·δ(t − t')). Fa is held over each control period T (zero-order
+hold, as sim.kernel does), so, exactly,
+
+    x_(k+1) = Ad·x_k + Bd·u_k + w_k,     [Ad Bd; 0 1] = expm([A B; 0 0]·T)
+    Qd = cov w_k = ∫₀ᵀ e^(Aτ)·L·q_road·Lᵀ·e^(Aᵀτ) dτ   (Van Loan: expm of [−A, L·q·Lᵀ; 0, Aᵀ]·T)
+
+u_k the force acting over [t_k, t_(k+1)). Measurements at t_k, as sim.kernel takes them (the
+accelerometers see the force that acted until t_k, i.e. u_(k−1)):
+
+    y_k = [zsusp, zt, z̈s, z̈u]_meas = C·x_k + D·u_(k−1) + v_k,   C = [e1; e3; A[1]; A[3]],
+    D = [0, 0, B[1], B[3]],   R = cov v_k = diag(σx², σx², σa², σa²) + diag(lsb²/12)
+
+σx = transducer_noise_m, σa = accelerometer_noise_m_per_s2, lsb the ADC's count in metres
+(adc_lsb_V·range/excitation) or in m/s² (adc_lsb_V/sensitivity): the rounding to a count adds
+lsb²/12. Clipping to the sensor ranges is left out, and so is tire damping's feed-through
+bt/mu·żr into z̈u (bt = 0 by default): it would correlate v with w.
+
+Gain: P, the a-priori error covariance, solves the discrete algebraic Riccati equation of the
+dual problem,  P = Ad·P·Adᵀ − Ad·P·Cᵀ·(C·P·Cᵀ + R)⁻¹·C·P·Adᵀ + Qd
+(scipy.linalg.solve_discrete_are(Adᵀ, Cᵀ, Qd, R)),  K = P·Cᵀ·(C·P·Cᵀ + R)⁻¹.
+
+Filter, predictor-corrector ("current estimator": the estimate at t_k already uses y_k, so a
+state feedback Fa = −K_lqr·x̂_k needs no extra delay):
+
+    predict   x̂⁻_k = Ad·x̂_(k−1) + Bd·u_(k−1)
+    correct   x̂_k  = x̂⁻_k + K·(y_k − C·x̂⁻_k − D·u_(k−1))
+
+Error e_k = x_k − x̂_k obeys e_k = (I − K·C)·Ad·e_(k−1) + noise: `error_dynamics`.
+
+With b1 = b2 = 0 (the defaults) C has rank 3: its rows obey ms·z̈s + mu·z̈u = kt·zt (Newton on
+both masses; Fa cancels), so the common velocity is seen only through the dynamics. Hence as
+R → 0 the gain does not tend to C⁻¹; what it tends to is C·K → I − R·N·(Nᵀ·R·N)⁻¹·Nᵀ, N
+spanning the left null space of C (the corrected estimate reproduces noise-free measurements:
+C·K·C → C). The tests check that limit.
+
+The ZOH here is the augmented-matrix expm of sim.gate, which keeps its own as the private,
+coil-aware sim.gate._plant; there is no public helper to share yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from sim import validate
+from sim.linear import FloatArray, design_model
+from sim.params import Mechanics, Sensors
+
+MEASUREMENT_NAMES: tuple[str, str, str, str] = ("zsusp_meas", "zt_meas", "acc_s_meas",
+                                                "acc_u_meas")
+"""The trace columns (sim.simulator.EXTRA_COLUMNS) that make y, in order: m, m, m/s², m/s²."""
+
+Q_ROAD_MAX_M2_PER_S = 1e3
+PERIOD_MAX_S = 1.0
+
+
+def _readonly(a: FloatArray) -> FloatArray:
+    out = np.array(a, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SteadyStateKalman:
+    """x̂_k = x̂⁻_k + K·(y_k − C·x̂⁻_k − D·u_(k−1)),  x̂⁻_k = Ad·x̂_(k−1) + Bd·u_(k−1) (module doc).
+
+    Ad (4, 4), Bd (4,) [per N], C (4, 4), D (4,) [per N], K (4, 4) the gain, Qd (4, 4) and
+    R (4, 4) the process and measurement noise covariances, P (4, 4) the a-priori error
+    covariance, period_s [s]. Arrays are read-only; equality is identity.
+    """
+
+    Ad: FloatArray
+    Bd: FloatArray
+    C: FloatArray
+    D: FloatArray
+    K: FloatArray
+    Qd: FloatArray
+    R: FloatArray
+    P: FloatArray
+    period_s: float
+
+    @property
+    def error_dynamics(self) -> FloatArray:
+        """(I − K·C)·Ad: e_k = (I − K·C)·Ad·e_(k−1) + noise."""
+        return np.asarray((np.eye(4) - self.K @ self.C) @ self.Ad)
+
+    def update(self, x_hat: FloatArray, u: float, y: FloatArray) -> FloatArray:
+        """x̂_k from x̂_(k−1), the force u = u_(k−1) [N] held over [t_(k−1), t_k) and y_k."""
+        return update(self, x_hat, u, y)
+
+
+def update(est: SteadyStateKalman, x_hat: FloatArray, u: float, y: FloatArray) -> FloatArray:
+    """One predictor-corrector step (module doc); plain numpy, the reference for a compiled
+    version."""
+    x_pred = est.Ad @ x_hat + est.Bd * u
+    innovation = y - est.C @ x_pred - est.D * u
+    return np.asarray(x_pred + est.K @ innovation)
+
+
+def zero_order_hold(A: FloatArray, B: FloatArray, L: FloatArray, q: float, period_s: float
+                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Ad, Bd and Qd of ẋ = A·x + B·u + L·w, u held, w white of intensity q (module doc)."""
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[0:n, 0:n] = A
+    aug[0:n, n] = B
+    ed = scipy.linalg.expm(aug * period_s)
+    van = np.zeros((2 * n, 2 * n))
+    van[0:n, 0:n] = -A
+    van[0:n, n:] = q * np.outer(L, L)
+    van[n:, n:] = A.T
+    ev = scipy.linalg.expm(van * period_s)
+    Qd = ev[n:, n:].T @ ev[0:n, n:]
+    return np.array(ed[0:n, 0:n]), np.array(ed[0:n, n]), 0.5 * (Qd + Qd.T)
+
+
+def measurement_covariance(sensors: Sensors) -> FloatArray:
+    """R = diag(σx² + lsb_x²/12, same, σa² + lsb_a²/12, same) of y (module doc) [m², m/s²²]."""
+    lsb_x = sensors.adc_lsb_V * sensors.transducer_range_m / sensors.transducer_excitation_V
+    lsb_a = sensors.adc_lsb_V / sensors.accelerometer_sensitivity_V_per_m_per_s2
+    var_x = sensors.transducer_noise_m**2 + lsb_x**2 / 12.0
+    var_a = sensors.accelerometer_noise_m_per_s2**2 + lsb_a**2 / 12.0
+    return np.diag([var_x, var_x, var_a, var_a])
+
+
+def design_estimator(mech: Mechanics, sensors: Sensors, period_s: float, q_road: float
+                     ) -> SteadyStateKalman:
+    """The steady-state Kalman filter at control period ``period_s`` [s] in (0, 1] for a road
+    velocity of white-noise intensity ``q_road`` [m²/s] in [0, 1e3] (module doc).
+
+    A guide for q_road: an ISO 8608 road of waviness 2 has white slope, so at speed v its
+    velocity has intensity 2π²·Gd(n0)·n0²·v (class C, Gd(n0) = 256e-6 m³, n0 = 0.1 /m,
+    v = 20 m/s: 1.0e-3 m²/s). Larger values trust the measurements more.
+    """
+    period_s = validate.number("period_s", period_s, 0.0, PERIOD_MAX_S, lo_open=True)
+    q_road = validate.number("q_road", q_road, 0.0, Q_ROAD_MAX_M2_PER_S)
+    model = design_model(mech)
+    Ad, Bd, Qd = zero_order_hold(model.A, model.B, model.L, q_road, period_s)
+    C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], model.A[1], model.A[3]])
+    D = np.array([0.0, 0.0, model.B[1], model.B[3]])
+    R = measurement_covariance(sensors)
+    P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Qd, R)
+    P = 0.5 * (P + P.T)
+    K = np.linalg.solve(C @ P @ C.T + R, C @ P).T  # P·Cᵀ·(C·P·Cᵀ + R)⁻¹, S symmetric
+    return SteadyStateKalman(Ad=_readonly(Ad), Bd=_readonly(Bd), C=_readonly(C),
+                             D=_readonly(D), K=_readonly(K), Qd=_readonly(Qd),
+                             R=_readonly(R), P=_readonly(P), period_s=period_s)
