@@ -4,11 +4,13 @@ the same port and data folder, HTTP calls and a stream connection."""
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -82,3 +84,14 @@ class Server:
 
     def stream(self) -> ClientConnection:
         return connect(f"ws://127.0.0.1:{self.port}/api/stream", max_size=2**24)
+
+
+@contextlib.contextmanager
+def serving(data: Path) -> Iterator[Server]:
+    """A started server on a data folder, stopped on leaving."""
+    s = Server(data)
+    s.start()
+    try:
+        yield s
+    finally:
+        s.stop()

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import pytest
-from live_server import Server
+from live_server import Server, serving
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
@@ -43,12 +43,8 @@ def server_class() -> type[Server]:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = Server(tmp_path_factory.mktemp("dashboard") / "data")
-    s.start()
-    try:
+    with serving(tmp_path_factory.mktemp("dashboard") / "data") as s:
         yield s
-    finally:
-        s.stop()
 
 
 def _missing(reason: str) -> NoReturn:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from live_server import Server
+from live_server import Server, serving
 from websockets.sync.client import ClientConnection
 
 from server import protocol
@@ -29,12 +29,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = Server(tmp_path_factory.mktemp("live") / "data")
-    s.start()
-    try:
+    with serving(tmp_path_factory.mktemp("live") / "data") as s:
         yield s
-    finally:
-        s.stop()
 
 
 def wait_status(server: Server, run_id: int, wanted: set[str], timeout_s: float) -> dict[str, Any]:

@@ -68,6 +68,20 @@ HELLO = Hello(
 )
 
 
+CALIBRATION_FIELDS = (
+    "adc_bits",
+    "adc_range_V",
+    "load_cell_capacity_N",
+    "load_cell_sensitivity_mV_per_V",
+    "load_cell_excitation_V",
+    "amplifier_gain_resistor_ohm",
+    "transducer_range_m",
+    "transducer_excitation_V",
+    "accelerometer_sensitivity_V_per_m_per_s2",
+)
+"""The sim.params.Sensors fields the doc names as the calibration of ADC counts."""
+
+
 # --- byte layout -------------------------------------------------------------------------
 
 
@@ -131,17 +145,7 @@ def test_doc_names_every_flag_and_the_calibration_fields() -> None:
         assert f"`{name}`" in text
         value = getattr(rp, name)
         assert f"0x{value:04x}" in text
-    for field in (
-        "adc_bits",
-        "adc_range_V",
-        "load_cell_capacity_N",
-        "load_cell_sensitivity_mV_per_V",
-        "load_cell_excitation_V",
-        "amplifier_gain_resistor_ohm",
-        "transducer_range_m",
-        "transducer_excitation_V",
-        "accelerometer_sensitivity_V_per_m_per_s2",
-    ):
+    for field in CALIBRATION_FIELDS:
         assert f"`{field}`" in text
     assert "simulation truth, never present on hardware" in text
 
@@ -150,17 +154,7 @@ def test_doc_fields_are_real_sensors_fields() -> None:
     from sim.params import Sensors
 
     names = {f.name for f in dataclasses.fields(Sensors)}
-    for field in (
-        "adc_bits",
-        "adc_range_V",
-        "load_cell_capacity_N",
-        "load_cell_sensitivity_mV_per_V",
-        "load_cell_excitation_V",
-        "amplifier_gain_resistor_ohm",
-        "transducer_range_m",
-        "transducer_excitation_V",
-        "accelerometer_sensitivity_V_per_m_per_s2",
-    ):
+    for field in CALIBRATION_FIELDS:
         assert field in names
 
 
