@@ -349,9 +349,14 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", help="address to bind (127.0.0.1; another needs --token)")
     serve.add_argument("--port", help="TCP port (8000)")
     serve.add_argument("--data", metavar="DIR", help="data folder for the run store (./data)")
-    serve.add_argument("--rig", help="sim (the simulator; udp://HOST:PORT comes later)")
+    serve.add_argument("--rig", help="sim (the simulator, default) or udp://HOST:PORT (a rig "
+                       "agent: quartercar agent)")
     serve.add_argument("--rig-file", metavar="FILE.toml", help="rig parameters to override")
     serve.add_argument("--token", help="operator token (or QUARTERCAR_TOKEN)")
+
+    from server.agent.cli import add_agent_parser  # it imports this module: deferred
+
+    add_agent_parser(add)
     return parser
 
 
@@ -371,9 +376,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         where = ".".join(str(p) for p in first["loc"]) or "settings"
         raise ParameterError(where, str(first["msg"]).removeprefix("Value error, ")) from exc
     load_rig_file(args.rig_file)  # a bad rig file is one line here, not a traceback later
-    if settings.rig != "sim":
-        raise ParameterError("rig", "only 'sim' is available in this version (the hardware "
-                             "loop over udp:// comes with the hardware issue)")
     _check_data_folder(settings.data)
     import uvicorn
 

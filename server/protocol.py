@@ -53,7 +53,8 @@ MESSAGE_TYPES: tuple[str, ...] = ("hello", "run_started", "event", "stats", "pon
 """Every "type" of a text message the server sends."""
 CLIENT_MESSAGE_TYPES: tuple[str, ...] = ("ping",)
 """Every "type" of a text message a client may send."""
-EVENT_KINDS: tuple[str, ...] = ("gain_change", "stopped", "estop", "trip", "finished", "failed")
+EVENT_KINDS: tuple[str, ...] = ("gain_change", "stopped", "estop", "trip", "finished", "failed",
+                                 "link")
 RUN_STATUSES: tuple[str, ...] = (
     "queued", "running", "finished", "stopped", "estopped", "failed", "interrupted",
 )  # fmt: skip

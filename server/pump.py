@@ -78,9 +78,10 @@ class Pump(threading.Thread):
             self.store.mark_running(message.run_id)
             run = self.store.get_run(message.run_id)
             info = protocol.RunInfo(message.run_id, run["name"] if run else "", "running")
-            from sim.simulator import COLUMNS, UNITS
+            from sim.rigloop import RIG_UNITS
 
-            text = protocol.run_started(info, COLUMNS, [UNITS[c] for c in COLUMNS],
+            columns = list(message.columns)
+            text = protocol.run_started(info, columns, [RIG_UNITS[c] for c in columns],
                                         message.rate_hz)
             # when tick 0 is due on the host's monotonic clock (time.perf_counter), so that a
             # client on this host can measure each sample's delay from its tick

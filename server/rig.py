@@ -18,13 +18,14 @@ from server.hub import StreamHub
 from server.pump import Pump
 from server.settings import Settings
 from server.store import Store
-from server.worker import LoopWorker, WorkerBusy, WorkerError
+from server.worker import LoopWorker, RigUnavailable, WorkerBusy, WorkerError
+from sim.errors import ParameterError
 from sim.params import RigConfig
 from sim.scenario import Scenario, scenario_from_mapping
 
 
 class Rig:
-    """The one rig this server drives (simulated for now; the hardware loop comes later)."""
+    """The one rig this server drives: the simulator, or a network rig (settings.rig)."""
 
     def __init__(self, settings: Settings, config: RigConfig,
                  loop: asyncio.AbstractEventLoop) -> None:
@@ -32,7 +33,9 @@ class Rig:
         self.config = config
         self.store = Store(settings.data)
         self.hub = StreamHub(limit=settings.client_queue_frames)
-        self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s)
+        self.network = settings.rig != "sim"
+        self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s,
+                                 rig_url=settings.rig if self.network else None)
         self.worker.start()
         self.pump = Pump(self.worker, self.store, self.hub, loop)
         self._lock = threading.Lock()
@@ -61,19 +64,30 @@ class Rig:
         assert scenario is not None
         validated = scenario_from_mapping(scenario)  # 422 on any bad field, nothing stored
         chosen = pace or self.settings.pace
+        if self.network:
+            from sim.rigloop import check_rig_scenario
+
+            check_rig_scenario(validated)  # 422: a rig has a voice coil and no true state
+            if chosen != "realtime":
+                raise ParameterError("pace", "a network rig runs in real time: use realtime")
         with self._lock:
             if self._live is not None:
                 raise HTTPException(409, f"run {self._live[0]} holds the rig; stop it first")
+            from sim.rigloop import RIG_COLUMNS
             from sim.simulator import COLUMNS
 
             run_id = self.store.create_run(validated.name, validated.to_mapping(),
-                                           self.config.describe(), COLUMNS,
+                                           self.config.describe(),
+                                           RIG_COLUMNS if self.network else COLUMNS,
                                            validated.control_rate_hz, chosen)
             try:
                 self.worker.start_run(run_id, validated.to_mapping(), chosen)
             except WorkerBusy as exc:
                 self.store.finish(run_id, "failed", None, "the rig was busy")
                 raise HTTPException(409, str(exc)) from exc
+            except RigUnavailable as exc:  # the agent is not there, or does not fit
+                self.store.finish(run_id, "failed", None, str(exc))
+                raise HTTPException(503, str(exc)) from exc
             except WorkerError as exc:  # the loop process is gone: say so, keep nothing live
                 self.store.finish(run_id, "failed", None, f"the rig's loop failed: {exc}")
                 raise HTTPException(503, f"the rig's loop is not running ({exc}); restart "

@@ -41,7 +41,12 @@ CMD_ENABLE = 1 << 0
 """Driver enabled: the duty is applied. Clear: duty forced to zero, driver disabled."""
 CMD_ESTOP = 1 << 1
 """Emergency stop: duty zero and driver disabled, whatever else the command says."""
-CMD_FLAGS = CMD_ENABLE | CMD_ESTOP
+CMD_ROAD = 1 << 2
+"""The road field is a setpoint for the rig's road actuator (a virtual rig's road); clear: the
+field is zero and the road is left alone."""
+CMD_HELLO = 1 << 3
+"""Answer with a hello (before the sample): how the server learns the rig's channels."""
+CMD_FLAGS = CMD_ENABLE | CMD_ESTOP | CMD_ROAD | CMD_HELLO
 
 # Sample flags (rig -> server).
 ST_WATCHDOG_TRIPPED = 1 << 0
@@ -68,8 +73,11 @@ ADC_RANGE_V_MAX = 100.0
 AGENT_KINDS: tuple[str, ...] = ("virtual", "sysfs")
 """Agent kind codes: 1 + index (virtual = 1, sysfs = 2)."""
 
-COMMAND_BODY = struct.Struct("<hH")
-"""duty_counts, watchdog_ms."""
+COMMAND_BODY = struct.Struct("<hHf")
+"""duty_counts, watchdog_ms, road_m (float32; 0 without CMD_ROAD)."""
+_FLOAT32 = struct.Struct("<f")
+ROAD_M_MAX = 1.0
+"""Largest |road setpoint| [m] (sim.road's amplitude limit)."""
 SAMPLE_BODY = struct.Struct("<IB3x")
 """command_seq, n_channels, 3 reserved zero bytes; then int32 × n_channels, then Truth."""
 TRUTH_BODY = struct.Struct("<5d")
@@ -140,6 +148,9 @@ class Command:
 
     duty in [−1, 1]: its sign is the MD10C's DIR pin, its magnitude the PWM duty
     (sign-magnitude, coil voltage ≈ duty·V_supply); sent as round(duty·32767).
+    road_m: the road displacement zr [m] the rig's road actuator should be at now (None: the
+    rig has none, or it is left alone); sent as float32. hello: the agent answers with a
+    hello first.
     """
 
     seq: int
@@ -148,6 +159,8 @@ class Command:
     enable: bool
     estop: bool
     watchdog_ms: int
+    road_m: float | None = None
+    hello: bool = False
 
     def __post_init__(self) -> None:
         _check_header(self.seq, self.timestamp_ns)
@@ -157,6 +170,14 @@ class Command:
         _flag(self.enable, "enable")
         _flag(self.estop, "estop")
         _int(self.watchdog_ms, "watchdog_ms", WATCHDOG_MS_MIN, WATCHDOG_MS_MAX)
+        _flag(self.hello, "hello")
+        if self.road_m is not None:
+            road = _float(self.road_m, "road_m")
+            if not -ROAD_M_MAX <= road <= ROAD_M_MAX:
+                raise RigProtocolError(
+                    f"road_m must be >= {-ROAD_M_MAX:g} and <= {ROAD_M_MAX:g}, got {road}")
+            # what the wire carries, so that decode(encode(c)) == c
+            object.__setattr__(self, "road_m", _FLOAT32.unpack(_FLOAT32.pack(road))[0])
 
     @property
     def duty_counts(self) -> int:
@@ -267,9 +288,15 @@ Message = Command | Sample | Hello
 def encode(message: Message) -> bytes:
     """The datagram of ``message`` (already validated when it was built)."""
     if isinstance(message, Command):
-        flags = (CMD_ENABLE if message.enable else 0) | (CMD_ESTOP if message.estop else 0)
+        flags = (
+            (CMD_ENABLE if message.enable else 0)
+            | (CMD_ESTOP if message.estop else 0)
+            | (CMD_ROAD if message.road_m is not None else 0)
+            | (CMD_HELLO if message.hello else 0)
+        )
         head = HEADER.pack(MAGIC, VERSION, TYPE_COMMAND, flags, message.seq, message.timestamp_ns)
-        return head + COMMAND_BODY.pack(message.duty_counts, message.watchdog_ms)
+        road = 0.0 if message.road_m is None else message.road_m
+        return head + COMMAND_BODY.pack(message.duty_counts, message.watchdog_ms, road)
     if isinstance(message, Sample):
         flags = (
             (ST_WATCHDOG_TRIPPED if message.watchdog_tripped else 0)
@@ -352,9 +379,11 @@ def _no_unknown_flags(flags: int, known: int, what: str) -> None:
 def _decode_command(data: bytes, flags: int, seq: int, stamp: int) -> Command:
     _length(data, HEADER_SIZE + COMMAND_BODY.size, "a command")
     _no_unknown_flags(flags, CMD_FLAGS, "a command")
-    counts, watchdog_ms = COMMAND_BODY.unpack_from(data, HEADER_SIZE)
+    counts, watchdog_ms, road = COMMAND_BODY.unpack_from(data, HEADER_SIZE)
     if counts < -DUTY_SCALE:
         raise RigProtocolError(f"duty counts must be >= {-DUTY_SCALE}, got {counts}")
+    if not flags & CMD_ROAD and data[HEADER_SIZE + 4 : HEADER_SIZE + 8] != bytes(4):
+        raise RigProtocolError("a command without CMD_ROAD must have road_m zero")
     return Command(
         seq=seq,
         timestamp_ns=stamp,
@@ -362,6 +391,8 @@ def _decode_command(data: bytes, flags: int, seq: int, stamp: int) -> Command:
         enable=bool(flags & CMD_ENABLE),
         estop=bool(flags & CMD_ESTOP),
         watchdog_ms=watchdog_ms,
+        road_m=road if flags & CMD_ROAD else None,
+        hello=bool(flags & CMD_HELLO),
     )
 
 

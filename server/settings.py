@@ -49,8 +49,10 @@ class Settings(BaseSettings):
     @field_validator("rig")
     @classmethod
     def _known_rig(cls, value: str) -> str:
-        if value != "sim" and not value.startswith("udp://"):
-            raise ValueError("must be 'sim' or udp://HOST:PORT")
+        if value != "sim":
+            from server.riglink import parse_rig_url
+
+            parse_rig_url(value)  # ValueError naming the accepted form
         return value
 
     @model_validator(mode="after")

@@ -73,12 +73,9 @@ Messages (frozen dataclasses, picklable), in the order the loop sent them:
 
 from __future__ import annotations
 
-import bisect
 import collections
 import contextlib
 import gc
-import itertools
-import math
 import multiprocessing
 import os
 import pickle
@@ -95,13 +92,18 @@ from typing import Any, TypeAlias
 
 import numpy as np
 
+from server.lateness import Lateness
+from server.netrun import NetworkRun
+from server.riglink import RigLink, RigLinkError, parse_rig_url
 from sim import validate
+from sim.calibration import Calibration
 from sim.controller import controller_from_mapping
 from sim.errors import DivergenceError, ParameterError
 from sim.params import RigConfig
 from sim.pid import PidGains
+from sim.rigloop import MeasuredLoop, check_rig_scenario
 from sim.scenario import Scenario, scenario_from_mapping
-from sim.simulator import COLUMNS, Simulator, Trace, metrics_of
+from sim.simulator import Simulator, Trace, metrics_of
 
 PACES = ("realtime", "fast")
 GAIN_LOOPS = ("force_pid", "position_pid", "lqr", "skyhook")
@@ -133,6 +135,10 @@ class WorkerBusy(WorkerError):  # noqa: N818 (the names the web side uses)
 
 class NoRun(WorkerError):  # noqa: N818 (the names the web side uses)
     """No run is going (or not the one named)."""
+
+
+class RigUnavailable(WorkerError):  # noqa: N818 (the names the web side uses)
+    """The network rig does not answer, or its channels do not fit the rig file."""
 
 
 class WorkerGone(WorkerError):  # noqa: N818 (the names the web side uses)
@@ -183,6 +189,7 @@ class LoopStats:
     achieved_hz: float
     realtime_priority: bool
     final: bool
+    link: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -197,39 +204,8 @@ class RunEnded:
 
 
 Message: TypeAlias = RunStarted | Rows | Event | LoopStats | RunEnded
-
-
-class Lateness:
-    """Tick lateness in log-spaced bins (PER_DECADE a decade from LOW_S): O(1) per tick and
-    percentiles over a whole run, however long, within 2.3 % (a bin's upper edge)."""
-
-    PER_DECADE = 100
-    LOW_S = 1e-8
-    BINS = 1 + 10 * PER_DECADE  # 10 ns … 100 s
-
-    def __init__(self, period_s: float) -> None:
-        self.period_s = period_s
-        self.counts = [0] * self.BINS
-        self.n = 0
-        self.max_s = 0.0
-        self.overruns = 0
-
-    def add(self, late_s: float) -> None:
-        self.n += 1
-        self.max_s = max(self.max_s, late_s)
-        self.overruns += late_s > self.period_s
-        i = 0
-        if late_s > self.LOW_S:
-            i = min(self.BINS - 1, 1 + int(math.log10(late_s / self.LOW_S) * self.PER_DECADE))
-        self.counts[i] += 1
-
-    def quantile_s(self, q: float) -> float:
-        """The q-quantile, as the upper edge of its bin (never above the largest value)."""
-        if self.n == 0:
-            return 0.0
-        rank = max(1, math.ceil(q * self.n))
-        i = bisect.bisect_left(list(itertools.accumulate(self.counts)), rank)
-        return min(self.LOW_S * math.pow(10.0, i / self.PER_DECADE), self.max_s)
+Stepper: TypeAlias = Simulator | NetworkRun
+"""What the loop steps: the simulator, or a run on a network rig."""
 
 
 # -- framed pipes ---------------------------------------------------------------------------
@@ -318,8 +294,9 @@ class LoopWorker:
     """The handle of the loop process. Thread-safe; `estop` never waits for anything."""
 
     def __init__(self, rig: RigConfig, *, frame_interval_s: float = 0.025,
-                 realtime_priority: bool = True) -> None:
+                 realtime_priority: bool = True, rig_url: str | None = None) -> None:
         self.rig = rig
+        self.rig_url = rig_url  # None: the simulator; udp://HOST:PORT: a network rig
         self.realtime_priority = realtime_priority
         self.frame_interval_s = validate.number("frame_interval_s", frame_interval_s, 1e-3, 1.0)
         ctx = multiprocessing.get_context("spawn")
@@ -362,7 +339,7 @@ class LoopWorker:
         process = self._ctx.Process(
             target=_loop_main, name="quartercar-loop", daemon=True,
             args=(cmd_read, data_write, reply_write, self._estop, self._running, self.rig,
-                  self.frame_interval_s, self.realtime_priority, os.getpid()),
+                  self.rig_url, self.frame_interval_s, self.realtime_priority, os.getpid()),
         )
         process.start()
         for end in (cmd_read, data_write, reply_write):
@@ -504,13 +481,17 @@ class LoopWorker:
                 raise WorkerBusy("the loop did not answer in time; nothing was changed")
 
 
+def _link_summary(run: NetworkRun) -> dict[str, Any]:
+    return dict(run.link.counters.summary(run.stale_ticks))
+
+
 def _answer(status: str, value: Any) -> Any:
     if status == "ok":
         return value
     if status == "parameter":
         raise ParameterError(*value)
-    raise {"busy": WorkerBusy, "norun": NoRun, "expired": WorkerBusy}.get(status, WorkerError)(
-        value)
+    raise {"busy": WorkerBusy, "norun": NoRun, "expired": WorkerBusy,
+           "rig": RigUnavailable}.get(status, WorkerError)(value)
 
 
 def _gain_payload(loop: str, gains: Mapping[str, Any], rig: RigConfig) -> Any:
@@ -540,12 +521,13 @@ class _ParentGoneError(Exception):
 
 
 def _loop_main(cmd: Connection, data: Connection, replies: Connection, estop: Any,
-               running: Any, rig: RigConfig, frame_interval_s: float, priority: bool,
-               parent_pid: int) -> None:
+               running: Any, rig: RigConfig, rig_url: str | None, frame_interval_s: float,
+               priority: bool, parent_pid: int) -> None:
     """Entry point of the loop process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the web process's to handle
     loop = _Loop(cmd, _Outbox(data), _Outbox(replies), estop, running, rig, frame_interval_s,
                  priority, parent_pid)
+    loop.rig_url = rig_url
     with contextlib.suppress(_ParentGoneError, BrokenPipeError):
         loop.serve()
 
@@ -588,11 +570,17 @@ class _Loop:
         self.parent_pid = parent_pid
         self.next_parent_check = 0.0
         self.quit = False
+        self.rig_url: str | None = None
 
     def serve(self) -> None:
         try:  # load the compiled code and the modules a run needs before the first run
             warm = scenario_from_mapping({"road": FLAT_ROAD, "duration_s": 0.02})
             metrics_of(Simulator(warm, self.rig).run(), warm, self.rig)
+            if self.rig_url is not None:  # and the tick on measurements
+                warm = scenario_from_mapping({"road": FLAT_ROAD, "duration_s": 0.02,
+                                              "actuator": {"kind": "voice_coil"},
+                                              "controller": {"kind": "lqr"}})
+                MeasuredLoop(warm, self.rig).step_measured(np.zeros(5))
         except Exception as exc:
             self.reply(0, "error", f"the loop could not start: {type(exc).__name__}: {exc}")
             return
@@ -641,9 +629,12 @@ class _Loop:
             return
         try:
             scenario = scenario_from_mapping(mapping)
-            sim = Simulator(scenario, self.rig)
+            sim = self.build(scenario, pace)
         except ParameterError as exc:
             self.reply(request_id, "parameter", (exc.field, exc.detail))
+            return
+        except RigLinkError as exc:
+            self.reply(request_id, "rig", str(exc))
             return
         except Exception as exc:  # e.g. an LQR design that fails on this rig
             self.reply(request_id, "error", f"{type(exc).__name__}: {exc}")
@@ -664,16 +655,35 @@ class _Loop:
             self.running.value = -1
             if rt:
                 _set_realtime_priority(False)
+            if isinstance(sim, NetworkRun):
+                sim.finish()
 
-    def drive(self, run_id: int, scenario: Scenario, sim: Simulator, pace: str,
+    def build(self, scenario: Scenario, pace: str) -> Stepper:
+        """The simulator, or a run on the network rig (handshake done, first sample held)."""
+        if self.rig_url is None:
+            return Simulator(scenario, self.rig)
+        if pace != "realtime":
+            raise ParameterError("pace", "a network rig runs in real time: use realtime")
+        check_rig_scenario(scenario)
+        host, port = parse_rig_url(self.rig_url)
+        link = RigLink(host, port, Calibration.of(self.rig.sensors),
+                       round(self.rig.link.agent_watchdog_ms))
+        try:
+            return NetworkRun(scenario, self.rig, link)
+        except BaseException:
+            link.close()
+            raise
+
+    def drive(self, run_id: int, scenario: Scenario, sim: Stepper, pace: str,
               seq: float, rt: bool) -> None:
         """Tick by tick until the run ends; then the rest of the rows, metrics, RunEnded."""
         period, realtime = sim.period, pace == "realtime"
-        rows = np.empty((sim.ticks, len(COLUMNS)))
+        rows = np.empty((sim.ticks, len(sim.columns)))
         frame = max(1, round(self.frame_interval_s / period))
         lateness = Lateness(period)
         t0 = time.perf_counter() + START_LEAD_S
-        self.out.put(RunStarted(run_id, sim.ticks, scenario.control_rate_hz, COLUMNS, pace, t0))
+        self.out.put(RunStarted(run_id, sim.ticks, scenario.control_rate_hz, sim.columns, pace,
+                                t0))
         self.out.flush()
         sent_rows = sent_events = k = 0
         next_stats = t0 + STATS_INTERVAL_S
@@ -688,7 +698,11 @@ class _Loop:
                 press = self.estop[_PRESS_T]
                 sim.events[-1]["latency_ms"] = max(0.0, start - press) * 1e3
                 ending = "estopped"
-            rows[k] = sim.step()
+            row = sim.step()
+            if len(row) == 0:  # the network rig failed the run before this tick
+                sent_events = self.send_events(run_id, sim, sent_events)
+                break
+            rows[k] = row
             k += 1
             sent_events = self.send_events(run_id, sim, sent_events)
             if k - sent_rows >= frame:
@@ -696,7 +710,7 @@ class _Loop:
                 sent_rows = k
             if start >= next_stats:
                 self.out.put(self.stats(run_id, pace, scenario, lateness, k, t0, start, rt,
-                                        False))
+                                        False, sim))
                 next_stats = start + STATS_INTERVAL_S
             self.out.flush()
             if ending is None:
@@ -705,17 +719,20 @@ class _Loop:
         end = time.perf_counter()
         if sent_rows < k:
             self.out.put(Rows(run_id, sent_rows, rows[sent_rows:k].copy()))
-        self.out.put(self.stats(run_id, pace, scenario, lateness, k, t0, end, rt, True))
+        if isinstance(sim, NetworkRun):  # what the link lost and how long it took, in the run
+            self.out.put(Event(run_id, {"kind": "link", "index": k, "t": k * period,
+                                        **_link_summary(sim)}))
+        self.out.put(self.stats(run_id, pace, scenario, lateness, k, t0, end, rt, True, sim))
         self.out.flush()
         self.out.put(self.ending(run_id, scenario, sim, rows[:k], ending))
         self.out.flush()
 
-    def send_events(self, run_id: int, sim: Simulator, sent: int) -> int:
+    def send_events(self, run_id: int, sim: Stepper, sent: int) -> int:
         for event in sim.events[sent:]:
             self.out.put(Event(run_id, dict(event)))
         return len(sim.events)
 
-    def tick_commands(self, run_id: int, sim: Simulator) -> str | None:
+    def tick_commands(self, run_id: int, sim: Stepper) -> str | None:
         """Commands that came during the tick; "stopped" if the run is to end now."""
         self.check_parent()
         for _ in range(8):
@@ -734,7 +751,7 @@ class _Loop:
                 self.gains(run_id, sim, *command[1:])
         return None
 
-    def gains(self, run_id: int, sim: Simulator, request_id: int, deadline: float,
+    def gains(self, run_id: int, sim: Stepper, request_id: int, deadline: float,
               target: int | None, loop: str, payload: Any) -> None:
         if target not in (None, run_id):
             self.reply(request_id, "norun", f"run {target} is not running (run {run_id} is)")
@@ -758,27 +775,34 @@ class _Loop:
 
     @staticmethod
     def stats(run_id: int, pace: str, scenario: Scenario, lateness: Lateness, ticks: int,
-              t0: float, now: float, rt: bool, final: bool) -> LoopStats:
+              t0: float, now: float, rt: bool, final: bool,
+              sim: Stepper) -> LoopStats:
         ms = 1e3
         return LoopStats(
             run_id, pace, scenario.control_rate_hz, ticks, lateness.quantile_s(0.5) * ms,
             lateness.quantile_s(0.99) * ms, lateness.max_s * ms, lateness.overruns,
-            ticks / (now - t0) if now > t0 else 0.0, rt, final)
+            ticks / (now - t0) if now > t0 else 0.0, rt, final,
+            _link_summary(sim) if isinstance(sim, NetworkRun) else None)
 
-    def ending(self, run_id: int, scenario: Scenario, sim: Simulator, rows: np.ndarray,
+    def ending(self, run_id: int, scenario: Scenario, sim: Stepper, rows: np.ndarray,
                ending: str | None) -> RunEnded:
         """How the run ended, with the metrics of every recorded row (after the loop)."""
-        if sim.status == "diverged":
+        if sim.status == "diverged" and isinstance(sim, Simulator):
             try:
                 sim.run()  # no rows left: raises the run's DivergenceError
             except DivergenceError as exc:
                 return RunEnded(run_id, "failed", None, str(exc), None)
-        status = ("estopped" if sim.status == "tripped" or ending == "estopped" else
-                  "finished" if sim.status == "finished" else "stopped")
+        status = ("failed" if sim.status == "failed" else
+                  "estopped" if sim.status in ("tripped", "estopped") or ending == "estopped"
+                  else "finished" if sim.status == "finished" else "stopped")
         trace = Trace(data=rows, rate_hz=scenario.control_rate_hz, airborne_s=sim.airborne_s,
-                      status=sim.status, trip=sim.trip, events=list(sim.events))
+                      status=sim.status, trip=sim.trip, events=list(sim.events),
+                      columns=sim.columns)
+        failure = sim.failure if isinstance(sim, NetworkRun) else None
+        metrics: dict[str, float] | None = None
         try:
-            metrics, error = metrics_of(trace, scenario, self.rig), None
+            metrics, error = (metrics_of(trace, scenario, self.rig) if len(rows) else None,
+                              failure)
         except (ValueError, ArithmeticError) as exc:
-            metrics, error = None, f"metrics: {exc}"
+            metrics, error = None, failure or f"metrics: {exc}"
         return RunEnded(run_id, status, metrics, error, sim.trip)

@@ -7,10 +7,15 @@
     force_pid      f_cmd = a force reference waveform [N], tracked by the coil's force loop
     position_pid   tracks a suspension-deflection reference [m] by the coil voltage
     open_loop      a coil-voltage waveform [V]
+
+LQR and skyhook take "state": "true" (the simulated state itself, the thesis's ideal) or
+"estimated" (the steady-state Kalman filter of sim.estimator on the measured displacements,
+accelerations and force: what a real rig can do, and what a network rig always does).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -22,6 +27,8 @@ from sim import validate
 from sim.errors import ParameterError
 from sim.kernel import (
     CTRL_CSKY,
+    CTRL_ESTIMATED,
+    CTRL_FORCE_CLIP,
     CTRL_FORCE_REFERENCE,
     CTRL_LQR,
     CTRL_OPEN_LOOP,
@@ -36,6 +43,8 @@ from sim.pid import PidGains
 from sim.road import WAVEFORM_KINDS, Shape, shape_from_mapping
 
 CONTROLLER_KINDS = ("passive", "lqr", "skyhook", "force_pid", "position_pid", "open_loop")
+STATE_SOURCES = ("true", "estimated")
+"""What LQR and skyhook act on (module docstring)."""
 # Controllers whose output is a coil voltage or a force the coil must make.
 NEEDS_COIL = ("force_pid", "position_pid", "open_loop")
 GAIN_LIMIT = 1e7
@@ -53,6 +62,12 @@ class Controller:
     c_sky_Nspm: float = 0.0
     reference: Shape | None = None
     gains: PidGains | None = None
+    state: str | None = None
+    """"true", "estimated", or None (not given: true in simulation, estimated on a rig)."""
+
+    def estimated(self, default: bool = False) -> bool:
+        """Whether the controller acts on the Kalman estimate (``default`` when not given)."""
+        return default if self.state is None else self.state == "estimated"
 
     @property
     def code(self) -> int:
@@ -74,12 +89,14 @@ class Controller:
         assert self.weights is not None  # set by from_mapping for every lqr controller
         return np.array(lqr_gain(mech, self.weights), dtype=float)
 
-    def vector(self, mech: Mechanics, force_clip_N: float) -> np.ndarray:
-        """[K (4), c_sky, ideal force clip] for the compiled tick."""
+    def vector(self, mech: Mechanics, force_clip_N: float, estimated: bool = False
+               ) -> np.ndarray:
+        """[K (4), c_sky, ideal force clip, estimated] for the compiled tick."""
         v = np.zeros(N_CTRL)
         v[0:4] = self.gain(mech)
         v[CTRL_CSKY] = self.c_sky_Nspm
-        v[5] = force_clip_N
+        v[CTRL_FORCE_CLIP] = force_clip_N
+        v[CTRL_ESTIMATED] = 1.0 if estimated else 0.0
         return v
 
     def to_mapping(self) -> dict[str, Any]:
@@ -102,6 +119,8 @@ class Controller:
             assert self.reference is not None
             key = "reference" if self.kind == "force_pid" else "voltage"
             out[key] = self.reference.to_mapping()
+        if self.state is not None:
+            out["state"] = self.state
         return out
 
 
@@ -125,10 +144,10 @@ def controller_from_mapping(values: Mapping[str, Any], duration_s: float) -> Con
     if kind == "lqr":
         return _lqr_from_mapping(values)
     if kind == "skyhook":
-        validate.no_unknown_keys(f, values, {"kind", "c_sky_Nspm"})
+        validate.no_unknown_keys(f, values, {"kind", "c_sky_Nspm", "state"})
         c = validate.number(f"{f}.c_sky_Nspm", values.get("c_sky_Nspm", 120.0), 0.0,
                             SKYHOOK_LIMIT_NSPM)
-        return Controller(kind, c_sky_Nspm=c)
+        return Controller(kind, c_sky_Nspm=c, state=_state(values))
     if kind == "position_pid":
         validate.no_unknown_keys(f, values, {"kind", "gains", "reference"})
         gains = PidGains.from_mapping(values.get("gains", {"kp": 600.0, "ki": 3000.0,
@@ -150,10 +169,21 @@ def _waveform(values: Mapping[str, Any], key: str, unit: str, duration_s: float)
                               duration_s=duration_s, kinds=WAVEFORM_KINDS)
 
 
+def _state(values: Mapping[str, Any]) -> str | None:
+    if "state" not in values:
+        return None
+    return validate.choice("controller.state", values["state"], STATE_SOURCES)
+
+
 def _lqr_from_mapping(values: Mapping[str, Any]) -> Controller:
+    controller = _lqr_gain_from_mapping(values)
+    return dataclasses.replace(controller, state=_state(values))
+
+
+def _lqr_gain_from_mapping(values: Mapping[str, Any]) -> Controller:
     f = "controller"
     validate.no_unknown_keys(f, values, {"kind", "weights", "q_rattle", "q_tire", "r_force",
-                                         "K"})
+                                         "K", "state"})
     ways = [w for w, keys in (("K", ("K",)), ("weights", ("weights",)),
                               ("q_rattle/q_tire/r_force", ("q_rattle", "q_tire", "r_force")))
             if any(k in values for k in keys)]

@@ -40,6 +40,11 @@ C·K·C → C). The tests check that limit.
 
 The ZOH here is the augmented-matrix expm of sim.gate, which keeps its own as the private,
 coil-aware sim.gate._plant; there is no public helper to share yet.
+
+Compiled: `pack` lays the filter out as one (4, 14) array [Ad | Bd | C | D | K] and
+`estimate` is the update of `update` for the compiled ticks (sim.kernel, sim.rigtick), with u
+the load cell's unfiltered force at t_k (the force that acted until t_k, as the accelerometers
+see it; on a rig nothing better is known).
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ import numpy as np
 import scipy.linalg
 
 from sim import validate
+from sim.jit import kernel
 from sim.linear import FloatArray, design_model
 from sim.params import Mechanics, Sensors
 
@@ -58,7 +64,13 @@ MEASUREMENT_NAMES: tuple[str, str, str, str] = ("zsusp_meas", "zt_meas", "acc_s_
 """The trace columns (sim.simulator.EXTRA_COLUMNS) that make y, in order: m, m, m/s², m/s²."""
 
 Q_ROAD_MAX_M2_PER_S = 1e3
+Q_ROAD_DEFAULT_M2_PER_S = 1e-3
+"""ISO 8608 class C at 20 m/s (design_estimator's docstring): the filter of a test's
+"state": "estimated" controller."""
 PERIOD_MAX_S = 1.0
+# Columns of the packed filter (pack): Ad 0-3, Bd 4, C 5-8, D 9, K 10-13.
+PACK_AD, PACK_BD, PACK_C, PACK_D, PACK_K = 0, 4, 5, 9, 10
+PACK_COLUMNS = 14
 
 
 def _readonly(a: FloatArray) -> FloatArray:
@@ -152,3 +164,45 @@ def design_estimator(mech: Mechanics, sensors: Sensors, period_s: float, q_road:
     return SteadyStateKalman(Ad=_readonly(Ad), Bd=_readonly(Bd), C=_readonly(C),
                              D=_readonly(D), K=_readonly(K), Qd=_readonly(Qd),
                              R=_readonly(R), P=_readonly(P), period_s=period_s)
+
+
+def pack(est: SteadyStateKalman) -> np.ndarray:
+    """[Ad | Bd | C | D | K], shape (4, 14), for `estimate`."""
+    out = np.zeros((4, PACK_COLUMNS))
+    out[:, PACK_AD:PACK_AD + 4] = est.Ad
+    out[:, PACK_BD] = est.Bd
+    out[:, PACK_C:PACK_C + 4] = est.C
+    out[:, PACK_D] = est.D
+    out[:, PACK_K:PACK_K + 4] = est.K
+    return out
+
+
+@kernel
+def _dot4(packed: np.ndarray, row: int, col: int, a0: float, a1: float, a2: float,
+          a3: float) -> float:
+    """packed[row, col:col + 4] · (a0, a1, a2, a3)."""
+    total: float = (packed[row, col] * a0 + packed[row, col + 1] * a1
+                    + packed[row, col + 2] * a2 + packed[row, col + 3] * a3)
+    return total
+
+
+@kernel
+def estimate(packed: np.ndarray, x_hat: np.ndarray, u: float, y0: float, y1: float, y2: float,
+             y3: float) -> None:
+    """x̂ ← x̂⁻ + K·(y − C·x̂⁻ − D·u),  x̂⁻ = Ad·x̂ + Bd·u, in place (`update`, compiled).
+
+    u [N] the force held over the last period, y = [zsusp, zt, z̈s, z̈u] measured now.
+    """
+    x0, x1, x2, x3 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
+    p0 = _dot4(packed, 0, PACK_AD, x0, x1, x2, x3) + packed[0, PACK_BD] * u
+    p1 = _dot4(packed, 1, PACK_AD, x0, x1, x2, x3) + packed[1, PACK_BD] * u
+    p2 = _dot4(packed, 2, PACK_AD, x0, x1, x2, x3) + packed[2, PACK_BD] * u
+    p3 = _dot4(packed, 3, PACK_AD, x0, x1, x2, x3) + packed[3, PACK_BD] * u
+    r0 = y0 - _dot4(packed, 0, PACK_C, p0, p1, p2, p3) - packed[0, PACK_D] * u
+    r1 = y1 - _dot4(packed, 1, PACK_C, p0, p1, p2, p3) - packed[1, PACK_D] * u
+    r2 = y2 - _dot4(packed, 2, PACK_C, p0, p1, p2, p3) - packed[2, PACK_D] * u
+    r3 = y3 - _dot4(packed, 3, PACK_C, p0, p1, p2, p3) - packed[3, PACK_D] * u
+    x_hat[0] = p0 + _dot4(packed, 0, PACK_K, r0, r1, r2, r3)
+    x_hat[1] = p1 + _dot4(packed, 1, PACK_K, r0, r1, r2, r3)
+    x_hat[2] = p2 + _dot4(packed, 2, PACK_K, r0, r1, r2, r3)
+    x_hat[3] = p3 + _dot4(packed, 3, PACK_K, r0, r1, r2, r3)

@@ -8,7 +8,9 @@ One tick k, at t_k = k·T (T the control period):
  1. road zr, żr at t_k; the sensors read the state at t_k (accelerations with the force that
     acted until t_k), in a fixed order so that the noise sequence is reproducible;
  2. the outer controller gives the force demand f_cmd (LQR: −K·x, skyhook: −c_sky·żs, a
-    force reference) or, for position PID and open loop, the coil voltage;
+    force reference) or, for position PID and open loop, the coil voltage; LQR and skyhook
+    act on the true state x or (CTRL_ESTIMATED) on the steady-state Kalman estimate x̂ from
+    the measured channels (sim.estimator);
  3. the actuator: ideal applies f_cmd exactly (optionally clipped) over [t_k, t_(k+1)); the
     voice coil closes the force PID on the measured force and drives duty·V_supply;
  4. limits and e-stop: past a limit the actuator goes to zero at once and the run trips; an
@@ -24,6 +26,7 @@ import math
 
 import numpy as np
 
+from sim.estimator import estimate
 from sim.jit import kernel
 from sim.pid import pid_update
 from sim.plant import (
@@ -54,9 +57,10 @@ from sim.sensors import (
 CTRL_PASSIVE, CTRL_LQR, CTRL_SKYHOOK, CTRL_FORCE_REFERENCE, CTRL_POSITION_PID, CTRL_OPEN_LOOP = (
     range(6)
 )
-# Controller vector: gain K (4), skyhook c_sky, ideal force clip (0: none).
-CTRL_K0, CTRL_CSKY, CTRL_FORCE_CLIP = 0, 4, 5
-N_CTRL = 6
+# Controller vector: gain K (4), skyhook c_sky, ideal force clip (0: none), and whether LQR
+# and skyhook act on the Kalman estimate (1) or on the true state (0).
+CTRL_K0, CTRL_CSKY, CTRL_FORCE_CLIP, CTRL_ESTIMATED = 0, 4, 5, 6
+N_CTRL = 7
 
 # Limits vector.
 LIM_FORCE, LIM_VOLTAGE, LIM_CURRENT, LIM_TRAVEL = range(4)
@@ -100,7 +104,7 @@ def _divergence(x: np.ndarray) -> int:
 
 
 @kernel
-def _limit_breach(f_act: float, v_coil: float, i_coil: float, zsusp: float,
+def limit_breach(f_act: float, v_coil: float, i_coil: float, zsusp: float,
                   lim: np.ndarray, mem: np.ndarray) -> int:
     """The first limit breached (TRIP_ code), its value stored in mem; TRIP_NONE if none."""
     if abs(f_act) > lim[LIM_FORCE]:
@@ -116,6 +120,46 @@ def _limit_breach(f_act: float, v_coil: float, i_coil: float, zsusp: float,
         mem[MEM_TRIP_VALUE] = zsusp
         return TRIP_TRAVEL
     return TRIP_NONE
+
+
+@kernel
+def outer_control(ctrl_kind: int, ctrl: np.ndarray, s0: float, s1: float, s2: float,
+                  s3: float, t: float, ref_kind: int, ref_par: np.ndarray,
+                  ref_table: np.ndarray) -> tuple[float, float]:
+    """(f_cmd [N], reference) of the outer controller at t for the state s = [zsusp, żs, zt,
+    żu] it acts on: LQR −K·s, skyhook −c_sky·żs, a force reference; position PID and open
+    loop give f_cmd NaN and their reference (deflection [m] or voltage [V]); passive 0."""
+    ref = math.nan
+    f_cmd = 0.0
+    if ctrl_kind == CTRL_LQR:
+        f_cmd = -(ctrl[0] * s0 + ctrl[1] * s1 + ctrl[2] * s2 + ctrl[3] * s3)
+    elif ctrl_kind == CTRL_SKYHOOK:
+        f_cmd = -ctrl[CTRL_CSKY] * s1
+    elif ctrl_kind == CTRL_FORCE_REFERENCE:
+        f_cmd = signal_at(ref_kind, ref_par, ref_table, t)[0]
+    elif ctrl_kind == CTRL_POSITION_PID or ctrl_kind == CTRL_OPEN_LOOP:  # noqa: SIM109
+        f_cmd = math.nan
+        ref = signal_at(ref_kind, ref_par, ref_table, t)[0]
+    return f_cmd, ref
+
+
+@kernel
+def coil_duty(ctrl_kind: int, off: bool, f_cmd: float, ref: float, f_meas: float,
+              zsusp_meas: float, period: float, vsup: float, force_gains: np.ndarray,
+              force_pid: np.ndarray, position_gains: np.ndarray,
+              position_pid: np.ndarray) -> float:
+    """The driver's duty in [−1, 1]: the position PID on the measured deflection, the open-loop
+    voltage, or the force PID on the measured force; 0 when off (e-stop, trip) or passive."""
+    if off or ctrl_kind == CTRL_PASSIVE:
+        demand = 0.0
+    elif ctrl_kind == CTRL_POSITION_PID:
+        demand = pid_update(ref, zsusp_meas, period, position_gains, position_pid)
+    elif ctrl_kind == CTRL_OPEN_LOOP:
+        demand = ref
+    else:
+        demand = pid_update(f_cmd, f_meas, period, force_gains, force_pid)
+    duty: float = min(max(demand / vsup, -1.0), 1.0)
+    return duty
 
 
 @kernel
@@ -145,6 +189,8 @@ def advance(
     position_pid: np.ndarray,
     filt_coef: np.ndarray,
     filt_state: np.ndarray,
+    estimator: np.ndarray,
+    x_hat: np.ndarray,
     x: np.ndarray,
     mem: np.ndarray,
     rng: np.ndarray,
@@ -174,24 +220,21 @@ def advance(
                         coil)
         fa_now = coil[KF] * x[4] if coil_on else old_force
         w0, w1, w2, w3, w4 = normals5(rng, gauss)
-        f_meas = lowpass(measure_force(fa_now, t, w0, sens), filt_coef, filt_state)
+        f_raw = measure_force(fa_now, t, w0, sens)
+        f_meas = lowpass(f_raw, filt_coef, filt_state)
         zsusp_meas = measure_displacement(x[0], w1, sens)
         zt_meas = measure_displacement(x[2], w2, sens)
         acc_s_meas = measure_acceleration(d[1], w3, sens)
         acc_u_meas = measure_acceleration(d[3], w4, sens)
 
-        # 2. outer controller
-        ref = math.nan
-        f_cmd = 0.0
-        if ctrl_kind == CTRL_LQR:
-            f_cmd = -(ctrl[0] * x[0] + ctrl[1] * x[1] + ctrl[2] * x[2] + ctrl[3] * x[3])
-        elif ctrl_kind == CTRL_SKYHOOK:
-            f_cmd = -ctrl[CTRL_CSKY] * x[1]
-        elif ctrl_kind == CTRL_FORCE_REFERENCE:
-            f_cmd = signal_at(ref_kind, ref_par, ref_table, t)[0]
-        elif ctrl_kind == CTRL_POSITION_PID or ctrl_kind == CTRL_OPEN_LOOP:  # noqa: SIM109
-            f_cmd = math.nan
-            ref = signal_at(ref_kind, ref_par, ref_table, t)[0]
+        # 2. outer controller, on the true state or on the Kalman estimate from the sensors
+        if ctrl[CTRL_ESTIMATED] != 0.0:
+            estimate(estimator, x_hat, f_raw, zsusp_meas, zt_meas, acc_s_meas, acc_u_meas)
+            f_cmd, ref = outer_control(ctrl_kind, ctrl, x_hat[0], x_hat[1], x_hat[2],
+                                       x_hat[3], t, ref_kind, ref_par, ref_table)
+        else:
+            f_cmd, ref = outer_control(ctrl_kind, ctrl, x[0], x[1], x[2], x[3], t, ref_kind,
+                                       ref_par, ref_table)
 
         # 3. actuator
         off = mem[MEM_ESTOP] != 0.0 or mem[MEM_TRIP] != 0.0
@@ -202,15 +245,8 @@ def advance(
         if coil_on and off:
             x[4] = 0.0
         if coil_on:
-            if off or ctrl_kind == CTRL_PASSIVE:
-                demand = 0.0
-            elif ctrl_kind == CTRL_POSITION_PID:
-                demand = pid_update(ref, zsusp_meas, period, position_gains, position_pid)
-            elif ctrl_kind == CTRL_OPEN_LOOP:
-                demand = ref
-            else:
-                demand = pid_update(f_cmd, f_meas, period, force_gains, force_pid)
-            duty = min(max(demand / vsup, -1.0), 1.0)
+            duty = coil_duty(ctrl_kind, off, f_cmd, ref, f_meas, zsusp_meas, period, vsup,
+                             force_gains, force_pid, position_gains, position_pid)
             voltage = duty * vsup
             f_act = coil[KF] * x[4]
         else:
@@ -225,7 +261,7 @@ def advance(
         # 4. limits: the actuator goes to zero from this tick on
         status = STATUS_OK
         if mem[MEM_TRIP] == 0.0:
-            breach = _limit_breach(f_act, voltage, x[4], x[0], lim, mem)
+            breach = limit_breach(f_act, voltage, x[4], x[0], lim, mem)
             if breach != TRIP_NONE:
                 mem[MEM_TRIP] = breach
                 status = STATUS_TRIPPED

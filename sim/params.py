@@ -304,15 +304,36 @@ class Limits(_Validated):
 
 
 @dataclass(frozen=True)
+class Link(_Validated):
+    """The network rig's link (docs/rig-protocol.md): both watchdogs and the handshake."""
+
+    SECTION = "link"
+
+    server_watchdog_ms: float = _p(
+        20.0, "ms", "the server fails a run when no sample arrives for this long", lo=2.0,
+        hi=1000.0, source="estimate",
+    )
+    agent_watchdog_ms: float = _p(
+        50.0, "ms", "sent in every command: the agent zeroes duty and disables the driver "
+        "when no command arrives for this long", lo=1.0, hi=1000.0, source="estimate",
+    )
+    handshake_timeout_s: float = _p(
+        1.0, "s", "how long a run start waits for the agent's hello and first sample",
+        lo=0.0, hi=30.0, lo_open=True, source="estimate",
+    )
+
+
+@dataclass(frozen=True)
 class RigConfig:
-    """Everything a rig file can set: [rig], [actuator], [sensors], [limits]."""
+    """Everything a rig file can set: [rig], [actuator], [sensors], [limits], [link]."""
 
     mechanics: Mechanics = field(default_factory=Mechanics)
     actuator: Actuator = field(default_factory=Actuator)
     sensors: Sensors = field(default_factory=Sensors)
     limits: Limits = field(default_factory=Limits)
+    link: Link = field(default_factory=Link)
 
-    SECTIONS = ("rig", "actuator", "sensors", "limits")
+    SECTIONS = ("rig", "actuator", "sensors", "limits", "link")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> RigConfig:
@@ -331,6 +352,7 @@ class RigConfig:
             actuator=Actuator.from_mapping(values.get("actuator", {})),
             sensors=Sensors.from_mapping(values.get("sensors", {})),
             limits=Limits.from_mapping(values.get("limits", {})),
+            link=Link.from_mapping(values.get("link", {})),
         )
 
     def describe(self) -> dict[str, list[dict[str, Any]]]:
@@ -340,4 +362,5 @@ class RigConfig:
             "actuator": self.actuator.describe(),
             "sensors": self.sensors.describe(),
             "limits": self.limits.describe(),
+            "link": self.link.describe(),
         }

@@ -333,7 +333,9 @@ def test_simulate_runs_as_a_program() -> None:
     (["serve", "--host", "0.0.0.0"], "refusing to bind 0.0.0.0"),
     (["serve", "--port", "99999"], "port:"),
     (["serve", "--port", "http"], "port:"),
-    (["serve", "--rig", "udp://127.0.0.1:9"], "rig:"),
+    (["serve", "--rig", "udp://127.0.0.1"], "rig: must be 'sim' or udp://HOST:PORT"),
+    (["serve", "--rig", "udp://127.0.0.1:70000"], "rig: the port of"),
+    (["serve", "--rig", "tcp://127.0.0.1:9100"], "rig: must be 'sim' or udp://HOST:PORT"),
     (["serve", "--token", "short"], "token:"),
 ])
 def test_serve_refuses_unsafe_or_bad_settings_in_one_line(

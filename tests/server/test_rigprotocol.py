@@ -90,11 +90,16 @@ def test_header_is_20_bytes() -> None:
 
 
 def test_command_has_the_documented_bytes() -> None:
-    expected = head(1, 0b01, 42, 1_000_000_000) + struct.pack("<h", -16384) + struct.pack("<H", 50)
+    expected = (head(1, 0b01, 42, 1_000_000_000) + struct.pack("<h", -16384)
+                + struct.pack("<H", 50) + struct.pack("<f", 0.0))
     assert encode(COMMAND) == expected
-    assert len(expected) == 24
+    assert len(expected) == 28
     full = Command(seq=U32, timestamp_ns=U64, duty=1.0, enable=False, estop=True, watchdog_ms=1000)
-    assert encode(full) == head(1, 0b10, U32, U64) + struct.pack("<hH", 32767, 1000)
+    assert encode(full) == head(1, 0b10, U32, U64) + struct.pack("<hHf", 32767, 1000, 0.0)
+    road = dataclasses.replace(COMMAND, road_m=0.02, hello=True)
+    assert encode(road) == head(1, 0b1101, 42, 1_000_000_000) + struct.pack("<hHf", -16384, 50,
+                                                                           0.02)
+    assert road.road_m == struct.unpack("<f", struct.pack("<f", 0.02))[0]
     reverse = dataclasses.replace(full, duty=-1.0)
     assert encode(reverse)[20:22] == struct.pack("<h", -32767)
 
@@ -124,7 +129,10 @@ def test_duty_rounds_to_the_nearest_count() -> None:
     assert dataclasses.replace(COMMAND, duty=-0.25).duty_counts == -8192
 
 
-@pytest.mark.parametrize("message", [COMMAND, SAMPLE, SAMPLE_TRUTH, HELLO])
+COMMAND_ROAD = dataclasses.replace(COMMAND, road_m=0.01, hello=True)
+
+
+@pytest.mark.parametrize("message", [COMMAND, COMMAND_ROAD, SAMPLE, SAMPLE_TRUTH, HELLO])
 def test_the_worked_examples_of_the_doc_are_real_output(message: rp.Message) -> None:
     text = DOC.read_text(encoding="utf-8")
     assert encode(message).hex(" ") in text.replace("\n", " ")
@@ -135,6 +143,8 @@ def test_doc_names_every_flag_and_the_calibration_fields() -> None:
     for name in (
         "CMD_ENABLE",
         "CMD_ESTOP",
+        "CMD_ROAD",
+        "CMD_HELLO",
         "ST_WATCHDOG_TRIPPED",
         "ST_LIMIT_TRIPPED",
         "ST_ESTOPPED",
@@ -172,6 +182,8 @@ commands = st.builds(
     enable=st.booleans(),
     estop=st.booleans(),
     watchdog_ms=st.integers(1, 1000),
+    road_m=st.none() | st.floats(-1.0, 1.0),
+    hello=st.booleans(),
 )
 truths = st.builds(Truth, zsusp=finite, vs=finite, zt=finite, vu=finite, i_coil=finite)
 samples = st.builds(
@@ -266,11 +278,14 @@ def test_truncations_and_bit_flips(data: bytes, draw: st.DataObject) -> None:
         (b"QCR2" + encode(COMMAND)[4:], "wrong magic"),
         (encode(COMMAND)[:4] + b"\x02" + encode(COMMAND)[5:], "unsupported protocol version 2"),
         (head(9, 0, 0, 0), "unknown message type 9"),
-        (head(1, 0b100, 0, 0) + struct.pack("<hH", 0, 50), "unknown flag bits 0x0004"),
-        (head(1, 0, 0, 0) + struct.pack("<hH", -32768, 50), "duty counts must be >= -32767"),
-        (head(1, 0, 0, 0) + struct.pack("<hH", 0, 0), "watchdog_ms must be >= 1 and <= 1000"),
-        (head(1, 0, 0, 0) + struct.pack("<hH", 0, 1001), "watchdog_ms"),
-        (head(1, 0, 0, 0) + struct.pack("<h", 0), "a command must be 24 bytes, got 22"),
+        (head(1, 0b10000, 0, 0) + struct.pack("<hHf", 0, 50, 0), "unknown flag bits 0x0010"),
+        (head(1, 0, 0, 0) + struct.pack("<hHf", -32768, 50, 0), "duty counts must be >= -32767"),
+        (head(1, 0, 0, 0) + struct.pack("<hHf", 0, 0, 0), "watchdog_ms must be >= 1 and <= 1000"),
+        (head(1, 0, 0, 0) + struct.pack("<hHf", 0, 1001, 0), "watchdog_ms"),
+        (head(1, 0, 0, 0) + struct.pack("<hH", 0, 50), "a command must be 28 bytes, got 24"),
+        (head(1, 0, 0, 0) + struct.pack("<hHf", 0, 50, 0.5), "without CMD_ROAD must have road_m"),
+        (head(1, 0b100, 0, 0) + struct.pack("<hHf", 0, 50, math.nan), "road_m must be finite"),
+        (head(1, 0b100, 0, 0) + struct.pack("<hHf", 0, 50, 1.5), "road_m must be >= -1"),
         (head(2, 1 << 6, 0, 0) + struct.pack("<IB3xi", 0, 1, 0), "unknown flag bits 0x0040"),
         (head(2, 0, 0, 0) + struct.pack("<IB3x", 0, 0), "n_channels must be 1 to 64, got 0"),
         (head(2, 0, 0, 0) + struct.pack("<IB3x", 0, 65) + bytes(260), "n_channels"),
@@ -327,6 +342,9 @@ def test_decode_refuses_what_is_not_bytes() -> None:
         ({"enable": 1}, "enable must be a bool"),
         ({"estop": None}, "estop must be a bool"),
         ({"watchdog_ms": 0}, "watchdog_ms must be >= 1 and <= 1000"),
+        ({"road_m": math.inf}, "road_m must be finite"),
+        ({"road_m": -1.01}, "road_m must be >= -1 and <= 1"),
+        ({"hello": 1}, "hello must be a bool"),
     ],
 )
 def test_command_refuses(change: dict[str, Any], message: str) -> None:

@@ -56,7 +56,7 @@ def test_rig_file_overrides_only_what_it_names() -> None:
 
 def test_describe_lists_every_parameter_with_unit_and_source() -> None:
     rows = RigConfig().describe()
-    assert set(rows) == {"rig", "actuator", "sensors", "limits"}
+    assert set(rows) == {"rig", "actuator", "sensors", "limits", "link"}
     coil = {r["name"]: r for r in rows["actuator"]}
     assert coil["force_constant_N_per_A"]["source"] == "estimate"
     assert coil["force_constant_N_per_A"]["unit"] == "N/A"

@@ -1,0 +1,100 @@
+"""`quartercar agent`: a rig agent speaking qcr1 on UDP (docs/agents.md).
+
+    quartercar agent (--virtual | --sysfs BOARD.toml) [--host 127.0.0.1] [--port 9100]
+                     [--rig-file FILE.toml] [--seed 0] [--no-truth]
+                     [--drop F] [--delay-ms M] [--stall-after S --stall-ms M]
+
+server.cli registers it (add_agent_parser) and is its error boundary: a bad option, an
+unreadable file or a port in use ends with exit code 2 and one line naming the option and
+the accepted range. Everything is checked before the backend is built, and the backend
+before the port is bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from server.agent.core import Backend, Faults, run_agent
+from server.cli import load_rig_file
+from sim import validate
+from sim.errors import ParameterError
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 9100
+
+AddCommand = Callable[..., argparse.ArgumentParser]
+"""server.cli's add(name, handler, help, *parents) -> the subcommand's parser."""
+
+
+def add_agent_parser(add: AddCommand) -> argparse.ArgumentParser:
+    """Register `agent` through server.cli.build_parser's ``add``; its parser."""
+    agent = add("agent", cmd_agent, "a rig agent: qcr1 commands in over UDP, ADC counts out")
+    backend = agent.add_mutually_exclusive_group(required=True)
+    backend.add_argument("--virtual", action="store_true",
+                         help="the simulated rig (sim.virtualrig) in real time")
+    backend.add_argument("--sysfs", metavar="BOARD.toml",
+                         help="a board's PWM, GPIO and ADC through Linux sysfs "
+                         "(docs/board-agent.md)")
+    agent.add_argument("--host", default=DEFAULT_HOST,
+                       help=f"address to listen on ({DEFAULT_HOST})")
+    agent.add_argument("--port", default=str(DEFAULT_PORT),
+                       help=f"UDP port, 1-65535 ({DEFAULT_PORT})")
+    agent.add_argument("--rig-file", metavar="FILE.toml",
+                       help="virtual rig parameters: sections [rig], [actuator], [sensors], "
+                       "[limits]")
+    agent.add_argument("--seed", default="0",
+                       help="seed of the sensor noise and of --drop, 0 to 2^63 - 1 (0)")
+    agent.add_argument("--no-truth", action="store_true",
+                       help="the virtual agent sends no simulation truth in its samples")
+    faults = agent.add_argument_group("fault injection (testing a server against a bad link)")
+    faults.add_argument("--drop", default="0", metavar="F",
+                        help="fraction of datagrams lost each way, in [0, 1) (0)")
+    faults.add_argument("--delay-ms", default="0", metavar="M",
+                        help="every outgoing datagram leaves M ms late, 0-1000 (0)")
+    faults.add_argument("--stall-after", metavar="S",
+                        help="freeze once, S seconds after the first valid command")
+    faults.add_argument("--stall-ms", metavar="M", help="for M ms, > 0 and <= 10000")
+    return agent
+
+
+def _number(text: str | None) -> Any:
+    """The text as an int or float if it reads as one, else unchanged for the validator."""
+    if text is None:
+        return None
+    for convert in (int, float):
+        try:
+            return convert(text)
+        except ValueError:
+            pass
+    return text
+
+
+def faults_of(args: argparse.Namespace) -> Faults:
+    """The fault injection the options ask for (validated: ParameterError on a bad one)."""
+    return Faults(drop=_number(args.drop), delay_ms=_number(args.delay_ms),
+                  stall_after_s=_number(args.stall_after), stall_ms=_number(args.stall_ms),
+                  seed=_number(args.seed))
+
+
+def _backend(args: argparse.Namespace, seed: int) -> Backend:
+    if args.sysfs is not None:
+        if args.rig_file is not None:
+            raise ParameterError("rig_file", "applies to --virtual only (a board's channels "
+                                 "and limits are in its BOARD.toml)")
+        from server.agent.sysfs import SysfsBackend, load_board
+
+        return SysfsBackend(load_board(args.sysfs))
+    from server.agent.virtual import VirtualBackend
+
+    return VirtualBackend(load_rig_file(args.rig_file), seed=seed, truth=not args.no_truth)
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    """Check the options, build the backend, serve until SIGTERM or SIGINT (exit 0)."""
+    port = validate.integer("port", _number(args.port), 1, 65535)
+    faults = faults_of(args)
+    backend = _backend(args, faults.seed)
+    return run_agent(backend, args.host, port, faults=faults, log=sys.stdout)

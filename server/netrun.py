@@ -1,0 +1,102 @@
+"""A run on a network rig: `sim.rigloop.MeasuredLoop` fed by a `server.riglink.RigLink`.
+
+`NetworkRun` steps like `sim.simulator.Simulator` (``step()`` once per tick, the same live
+changes, e-stop, events), so the loop process drives it with the same code. One tick k:
+
+ 1. the newest sample that came since tick k − 1 (the answer to command k − 1) is the
+    measurement; none came: the last one is held and the tick is marked stale;
+ 2. no valid sample for longer than the rig file's link.server_watchdog_ms: the run fails
+    ("rig watchdog", a trip event) and the agent is sent an e-stop;
+ 3. the agent's own flags: its watchdog tripped or a limit cut the actuator → the run fails
+    with that reason; an e-stop on the rig's side → the run is e-stopped;
+ 4. MeasuredLoop computes the duty (same controllers as a simulated run) and the command
+    goes out with the road setpoint of the next tick.
+
+After the run, `finish` sends the driver off (an e-stop if the run ended by one) a few times,
+for a datagram may be lost, and closes the socket.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from server.riglink import RigLink
+from sim.params import RigConfig
+from sim.rigloop import MeasuredLoop
+from sim.scenario import Scenario
+
+FINAL_COMMANDS = 3
+
+
+class NetworkRun(MeasuredLoop):
+    """A scenario on the rig at the other end of `link` (module docstring)."""
+
+    def __init__(self, scenario: Scenario, rig: RigConfig, link: RigLink) -> None:
+        super().__init__(scenario, rig)
+        self.link = link
+        self.watchdog_s = rig.link.server_watchdog_ms * 1e-3
+        first = link.handshake(rig.link.handshake_timeout_s)
+        self.hold(first.values)
+        self._estop_sent = False
+        self.rig_estopped = False
+
+    def step(self) -> np.ndarray:
+        """One tick (module docstring); its row, or an empty array when the run is over."""
+        if self.done:
+            return np.empty(0)
+        got = self.link.receive()
+        now = time.perf_counter()
+        truth = None
+        if got is None:
+            silent = now - self.link.last_sample_s
+            if silent > self.watchdog_s:
+                self.fail(f"rig watchdog: no sample from the rig for {silent * 1e3:.0f} ms "
+                          f"(link.server_watchdog_ms = {self.watchdog_s * 1e3:g})")
+                self._send_off(estop=True)
+                return np.empty(0)
+        else:
+            flags = got.sample
+            if flags.watchdog_tripped:
+                self.fail("the rig's own watchdog tripped: it got no command for "
+                          f"{self.link.agent_watchdog_ms} ms and zeroed its duty")
+                return np.empty(0)
+            if flags.limit_tripped:
+                self.fail("the rig reports a limit trip (an end stop or a driver fault cut "
+                          "the actuator)")
+                return np.empty(0)
+            if flags.estopped and not self._estop_sent:  # pressed on the rig's side
+                self.estop()
+                self.events[-1]["source"] = "rig"
+                self.rig_estopped = True
+            if flags.truth is not None:
+                t = flags.truth
+                truth = (t.zsusp, t.vs, t.zt, t.vu, t.i_coil)
+        row = self.step_measured(None if got is None else got.values, truth)
+        if self.rig_estopped and self.status == "running":
+            self.status = "estopped"
+        estop = bool(self._mem_estop())
+        self._estop_sent = self._estop_sent or estop
+        self.link.send(self.duty, self.driver_enabled, estop=estop,
+                       road_m=self.road_setpoint(self.tick - 1))
+        return row
+
+    def _mem_estop(self) -> float:
+        from sim.kernel import MEM_ESTOP
+
+        return float(self._mem[MEM_ESTOP])
+
+    def _send_off(self, estop: bool) -> None:
+        for _ in range(FINAL_COMMANDS):
+            self.link.send(0.0, False, estop=estop)
+
+    def run(self) -> Any:
+        raise TypeError("a network run goes tick by tick in real time: call step()")
+
+    def finish(self) -> dict[str, Any]:
+        """Driver off (e-stop if the run had one), socket closed; the link's counters."""
+        self._send_off(estop=bool(self._mem_estop()) or self.status == "failed")
+        self.link.close()
+        return self.link.counters.summary(self.stale_ticks)

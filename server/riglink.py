@@ -1,0 +1,208 @@
+"""The server's end of a network rig: one UDP socket to an agent speaking qcr1.
+
+Used by the loop process only (server.worker), once per run:
+
+    link = RigLink(host, port, calibration, agent_watchdog_ms)
+    values = link.handshake(timeout_s)        # hello + first sample, channels checked
+    every tick:  sample = link.receive()      # the newest valid sample since the last tick
+                 link.send(duty, enable, estop, road_m)
+    link.close()
+
+Nothing here blocks: the socket is non-blocking and `receive` drains whatever arrived. Each
+datagram is decoded (server.rigprotocol); what does not decode, or is not a sample or hello,
+is garbage: counted and dropped. A sample not newer than the newest accepted one (late or
+duplicated) is counted as old and dropped. The round trip of a tick is the time from sending
+a command to receiving the sample that names it (command_seq).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from server import rigprotocol as rp
+from server.lateness import Lateness
+from sim.calibration import RIG_CHANNELS, Calibration
+
+SEND_RING = 4096
+"""Send times kept for round trips (a sample answering an older command is not timed)."""
+HANDSHAKE_RESEND_S = 0.02
+
+
+class RigLinkError(RuntimeError):
+    """The rig does not answer, or answers with something this server cannot use."""
+
+
+@dataclass
+class LinkCounters:
+    """What went over the link during one run (GET /api/stats "link", the run's link event)."""
+
+    commands_sent: int = 0
+    samples_received: int = 0
+    samples_old: int = 0
+    garbage: int = 0
+    hellos: int = 0
+    answered: int = 0
+    rtt: Lateness = field(default_factory=lambda: Lateness(1.0))
+
+    def summary(self, stale_ticks: int) -> dict[str, float | int]:
+        ms = 1e3
+        return {
+            "commands_sent": self.commands_sent, "samples_received": self.samples_received,
+            "samples_old": self.samples_old, "garbage": self.garbage,
+            "lost": max(0, self.commands_sent - self.answered), "stale_ticks": stale_ticks,
+            "rtt_p50_ms": self.rtt.quantile_s(0.5) * ms,
+            "rtt_p99_ms": self.rtt.quantile_s(0.99) * ms, "rtt_max_ms": self.rtt.max_s * ms,
+        }
+
+
+@dataclass(frozen=True)
+class Received:
+    """A sample, calibrated: values [N, m, m, m/s², m/s²] in RIG_CHANNELS order."""
+
+    sample: rp.Sample
+    values: np.ndarray
+    at_s: float
+
+
+def parse_rig_url(url: str) -> tuple[str, int]:
+    """(host, port) of udp://HOST:PORT; ValueError naming the form otherwise."""
+    rest = url.removeprefix("udp://")
+    host, sep, port = rest.rpartition(":")
+    if not url.startswith("udp://") or not sep or not host or not port.isdigit():
+        raise ValueError(f"must be 'sim' or udp://HOST:PORT, got {url!r}")
+    number = int(port)
+    if not 1 <= number <= 65535:
+        raise ValueError(f"the port of {url!r} must be 1 to 65535")
+    return host.strip("[]"), number
+
+
+class RigLink:
+    """The UDP link to one agent (module docstring)."""
+
+    def __init__(self, host: str, port: int, calibration: Calibration,
+                 agent_watchdog_ms: int) -> None:
+        self.address = (host, port)
+        self.calibration = calibration
+        self.agent_watchdog_ms = agent_watchdog_ms
+        self.counters = LinkCounters()
+        self._seq = 0
+        self._newest: int | None = None
+        self._index: list[int] | None = None  # RIG_CHANNELS' positions in the hello
+        self._sent_at = np.full(SEND_RING, np.nan)
+        self.hello: rp.Hello | None = None
+        self.last_sample_s = time.perf_counter()
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            self._sock.connect(self.address)
+            self._sock.setblocking(False)
+        except OSError as exc:
+            self._sock.close()
+            raise RigLinkError(f"cannot reach udp://{host}:{port}: {exc.strerror or exc}"
+                               ) from exc
+
+    def close(self) -> None:
+        self._sock.close()
+
+    # -- sending --------------------------------------------------------------------------
+
+    def send(self, duty: float, enable: bool, estop: bool = False,
+             road_m: float | None = None, hello: bool = False) -> None:
+        """One command (never blocks; a full socket buffer or a refused port drops it)."""
+        self._seq = (self._seq + 1) % 2**32
+        now = time.perf_counter()
+        command = rp.Command(seq=self._seq, timestamp_ns=time.monotonic_ns(),
+                             duty=min(max(duty, -1.0), 1.0), enable=enable and not estop,
+                             estop=estop, watchdog_ms=self.agent_watchdog_ms,
+                             road_m=None if road_m is None else min(max(road_m, -1.0), 1.0),
+                             hello=hello)
+        self._sent_at[self._seq % SEND_RING] = now
+        self.counters.commands_sent += 1
+        with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
+            self._sock.send(rp.encode(command))
+
+    # -- receiving ------------------------------------------------------------------------
+
+    def receive(self) -> Received | None:
+        """The newest valid sample that arrived since the last call, or None."""
+        newest: Received | None = None
+        while True:
+            try:
+                data = self._sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return newest
+            except ConnectionRefusedError:  # ICMP port unreachable: nobody listens there
+                continue
+            got = self._accept(data)
+            if got is not None:
+                newest = got
+
+    def _accept(self, data: bytes) -> Received | None:
+        c = self.counters
+        try:
+            message = rp.decode(data)
+        except rp.RigProtocolError:
+            c.garbage += 1
+            return None
+        if isinstance(message, rp.Hello):
+            c.hellos += 1
+            self._take_hello(message)
+            return None
+        if not isinstance(message, rp.Sample) or self._index is None:
+            c.garbage += 1
+            return None
+        if self._newest is not None and not rp.seq_newer(message.seq, self._newest):
+            c.samples_old += 1
+            return None
+        if len(message.counts) != len(self.hello.channels if self.hello else ()):
+            c.garbage += 1
+            return None
+        now = time.perf_counter()
+        self._newest = message.seq
+        c.samples_received += 1
+        sent = self._sent_at[message.command_seq % SEND_RING]
+        if np.isfinite(sent):
+            c.answered += 1
+            c.rtt.add(now - float(sent))
+            self._sent_at[message.command_seq % SEND_RING] = np.nan
+        self.last_sample_s = now
+        counts = np.array([message.counts[i] for i in self._index], dtype=float)
+        return Received(message, self.calibration.to_si(counts), now)
+
+    def _take_hello(self, hello: rp.Hello) -> None:
+        self.hello = hello
+        self._newest = None  # a (re)started agent counts afresh
+        missing = [name for name in RIG_CHANNELS if name not in hello.channels]
+        if missing:
+            self._index = None
+            raise RigLinkError(f"the rig reports no channel {', '.join(missing)} (it has "
+                               f"{', '.join(hello.channels)}; needed: {', '.join(RIG_CHANNELS)})")
+        cal = self.calibration
+        if (hello.adc_bits, hello.adc_range_V) != (cal.adc_bits, cal.adc_range_V):
+            self._index = None
+            raise RigLinkError(
+                f"the rig's ADC is {hello.adc_bits} bits ±{hello.adc_range_V:g} V but the rig "
+                f"file says {cal.adc_bits} bits ±{cal.adc_range_V:g} V (sensors.adc_bits, "
+                "sensors.adc_range_V)")
+        self._index = [hello.channels.index(name) for name in RIG_CHANNELS]
+
+    def handshake(self, timeout_s: float) -> Received:
+        """Ask for a hello (driver disabled) until a hello and a sample came; the sample."""
+        deadline = time.perf_counter() + timeout_s
+        next_send = 0.0
+        while (now := time.perf_counter()) < deadline:
+            if now >= next_send:
+                self.send(0.0, False, hello=True)
+                next_send = now + HANDSHAKE_RESEND_S
+            got = self.receive()
+            if got is not None:
+                return got
+            time.sleep(1e-3)
+        host, port = self.address
+        raise RigLinkError(f"the rig at udp://{host}:{port} does not answer (no hello and "
+                           f"sample within {timeout_s:g} s): is its agent running?")

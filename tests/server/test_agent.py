@@ -1,0 +1,541 @@
+"""`quartercar agent --virtual` on loopback, driven by a test socket acting as the server.
+
+Real agent subprocesses (and one in-process agent stopped by its stop_event): the hello and
+the samples, the physics' sign, the watchdog's 0.1 s, garbage and old commands, e-stop, the
+end-stop limit, the fault injection (drop, delay, stall), SIGTERM, and the CLI's errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import json
+import queue
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from server.agent.cli import add_agent_parser
+from server.agent.core import LOG_STATES, Counters, Faults, run_agent
+from server.agent.virtual import VirtualBackend
+from server.cli import main
+from server.rigprotocol import Command, Hello, Message, Sample, decode, encode
+from sim.calibration import FORCE, RIG_CHANNELS, ZSUSP, ZT, Calibration
+from sim.params import RigConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+DOC = ROOT / "docs" / "agents.md"
+LISTEN_TIMEOUT_S = 120.0  # the first start after an edit of sim/ compiles the rig (numba)
+CALIBRATION = Calibration.of(RigConfig().sensors)
+Line = tuple[float, dict[str, Any]]  # arrival time on this test's clock, the JSON object
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Agent:
+    """`python -m server.cli agent --virtual OPTIONS` on a free loopback port; its JSON log
+    lines as they arrive, stamped with time.monotonic()."""
+
+    def __init__(self, *options: str) -> None:
+        self.port = free_udp_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "agent", "--virtual", "--port", str(self.port),
+             *options], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self._lines: queue.Queue[Line | None] = queue.Queue()
+        self.seen: list[Line] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for text in self.proc.stdout:
+            arrival = time.monotonic()
+            try:
+                line = json.loads(text)
+            except json.JSONDecodeError:
+                line = {"state": "<not JSON>", "text": text}
+            self._lines.put((arrival, line))
+        self._lines.put(None)
+
+    def wait_for(self, state: str, timeout_s: float = 5.0) -> Line:
+        """The next log line of that state (the lines before it go to self.seen too)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                item = self._lines.get(timeout=max(deadline - time.monotonic(), 0.0))
+            except queue.Empty:
+                raise AssertionError(f"no {state!r} line within {timeout_s} s, saw "
+                                     f"{[line['state'] for _, line in self.seen]}") from None
+            if item is None:
+                self.proc.wait(timeout=10)
+                err = self.proc.stderr.read() if self.proc.stderr else ""
+                raise AssertionError(f"the agent exited ({self.proc.returncode}): {err}")
+            self.seen.append(item)
+            assert item[1]["state"] != "<not JSON>", item
+            assert isinstance(item[1]["t"], float)
+            if item[1]["state"] == state:
+                return item
+
+    def start(self) -> Agent:
+        self.wait_for("listening", LISTEN_TIMEOUT_S)
+        return self
+
+    def terminate(self) -> tuple[int, dict[str, Any]]:
+        """SIGTERM; the exit code and the `stopped` line."""
+        self.proc.send_signal(signal.SIGTERM)
+        _, stopped = self.wait_for("stopped", 10.0)
+        return self.proc.wait(timeout=10), stopped
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=10)
+        self._reader.join(timeout=10)
+        for pipe in (self.proc.stdout, self.proc.stderr):
+            if pipe is not None:
+                pipe.close()
+
+
+class Client:
+    """The server's end of qcr1 on a loopback socket of its own (a new peer for the agent)."""
+
+    def __init__(self, port: int) -> None:
+        self.agent = ("127.0.0.1", port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.seq = 0
+        self.sent_at: dict[int, float] = {}
+
+    def command(self, duty: float = 0.0, *, enable: bool = False, estop: bool = False,
+                hello: bool = False, watchdog_ms: int = 50, seq: int | None = None) -> Command:
+        if seq is None:
+            self.seq += 1
+            seq = self.seq
+        return Command(seq=seq, timestamp_ns=time.monotonic_ns(), duty=duty, enable=enable,
+                       estop=estop, watchdog_ms=watchdog_ms, hello=hello)
+
+    def send(self, duty: float = 0.0, **flags: Any) -> Command:
+        cmd = self.command(duty, **flags)
+        self.send_raw(encode(cmd))
+        self.sent_at[cmd.seq] = time.monotonic()
+        return cmd
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.agent)
+
+    def recv(self, timeout_s: float = 2.0) -> Message:
+        self.sock.settimeout(timeout_s)
+        return decode(self.sock.recv(4096))
+
+    def sample(self, timeout_s: float = 2.0) -> Sample:
+        message = self.recv(timeout_s)
+        assert isinstance(message, Sample), message
+        return message
+
+    def collect(self, quiet_s: float = 0.0) -> list[tuple[float, Message]]:
+        """What has arrived (with arrival times), waiting until nothing came for quiet_s."""
+        out: list[tuple[float, Message]] = []
+        self.sock.settimeout(quiet_s)  # 0: non-blocking
+        while True:
+            try:
+                data = self.sock.recv(4096)
+            except (BlockingIOError, TimeoutError):
+                return out
+            out.append((time.monotonic(), decode(data)))
+
+    def hello(self) -> Sample:
+        """A disabled command asking for a hello; the hello is checked, its sample returned."""
+        self.send(hello=True)
+        assert isinstance(self.recv(), Hello)
+        return self.sample()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def paced(period_s: float, duration_s: float) -> Iterator[int]:
+    """0, 1, 2, … at start + k·period_s, for duration_s."""
+    start = time.monotonic()
+    for k in range(round(duration_s / period_s)):
+        time.sleep(max(start + k * period_s - time.monotonic(), 0.0))
+        yield k
+
+
+def samples(received: list[tuple[float, Message]]) -> list[tuple[float, Sample]]:
+    return [(t, m) for t, m in received if isinstance(m, Sample)]
+
+
+@pytest.fixture(scope="module")
+def agent() -> Iterator[Agent]:
+    a = Agent()
+    try:
+        yield a.start()
+    finally:
+        a.close()
+
+
+@pytest.fixture
+def client(agent: Agent) -> Iterator[Client]:
+    c = Client(agent.port)
+    yield c
+    c.close()
+
+
+# --- protocol and physics ---------------------------------------------------------------
+
+
+def test_the_agent_says_hello_then_answers_with_counts_at_rest(agent: Agent,
+                                                               client: Client) -> None:
+    _, listening = agent.seen[0]
+    assert listening["state"] == "listening"
+    assert (listening["host"], listening["port"]) == ("127.0.0.1", agent.port)
+    assert (listening["agent"], listening["channels"]) == ("virtual", list(RIG_CHANNELS))
+
+    cmd = client.send(hello=True)
+    hello = client.recv()
+    assert isinstance(hello, Hello)
+    assert (hello.agent, hello.channels, hello.adc_bits, hello.adc_range_V) == (
+        "virtual", RIG_CHANNELS, 16, 10.0)
+    sample = client.sample()
+    assert sample.command_seq == cmd.seq
+    assert not (sample.driver_enabled or sample.watchdog_tripped or sample.estopped)
+    si = CALIBRATION.to_si(np.array(sample.counts))
+    assert abs(si[ZSUSP]) < 1e-3 and abs(si[ZT]) < 1e-3  # m
+    assert abs(si[FORCE]) < 5.0  # N: 0.2 N noise, 1.5 N mains pick-up
+    assert sample.truth is not None and sample.truth.i_coil == 0.0
+
+    again = client.send()  # the same peer: no second hello
+    assert client.sample().command_seq == again.seq
+
+
+def test_a_positive_duty_pushes_the_masses_apart(agent: Agent, client: Client) -> None:
+    client.hello()
+    received = []
+    for _ in paced(0.001, 0.3):
+        client.send(0.5, enable=True, watchdog_ms=500)  # no trip if this test is slow
+        received += client.collect()
+    client.send()  # driver off again
+    received += client.collect(quiet_s=0.1)
+    got = [s for _, s in samples(received)]
+    assert len(got) >= 0.9 * 300
+    assert all(s.driver_enabled for s in got[:-1]) and not got[-1].driver_enabled
+    assert [s.command_seq for s in got] == sorted(s.command_seq for s in got)
+    last = got[-20:-1]
+    # Fa = Kf·i > 0 extends the suspension: zsusp = zu − zs falls (docs/physics.md §1)
+    assert all(s.truth is not None and s.truth.zsusp < -3e-3 for s in last)
+    assert all(s.truth is not None and s.truth.i_coil > 1.0 for s in last)
+    si = CALIBRATION.to_si(np.array([s.counts for s in last]))
+    assert np.mean(si[:, ZSUSP]) < -3e-3  # m, as the transducer reports it
+    assert np.mean(si[:, FORCE]) > 10.0  # N: Kf·i ≈ 10 N/A · 1.7 A
+    agent.wait_for("commanding")
+    agent.wait_for("idle")
+
+
+def test_the_watchdog_cuts_the_driver_within_100_ms_of_the_last_command(
+        agent: Agent, client: Client) -> None:
+    client.hello()
+    for _ in paced(0.001, 0.05):
+        last = client.send(0.2, enable=True)
+        client.collect()
+    arrival, trip = agent.wait_for("watchdog_trip", 2.0)
+    assert arrival - client.sent_at[last.seq] < 0.1  # s, on this test's clock
+    assert (trip["duty"], trip["watchdog_ms"]) == (0, 50)
+    assert 50.0 <= trip["since_ms"] < 100.0
+    client.collect(quiet_s=0.05)
+
+    after = client.send()  # the answer to the first command after the trip reports it once
+    first = client.sample()
+    assert (first.command_seq, first.watchdog_tripped, first.driver_enabled) == (
+        after.seq, True, False)
+    assert first.truth is not None and first.truth.i_coil == 0.0
+    client.send()
+    assert not client.sample().watchdog_tripped
+
+
+def test_garbage_and_old_commands_are_counted_and_ignored(agent: Agent, client: Client) -> None:
+    client.hello()
+    on = client.send(enable=True, watchdog_ms=1000)
+    _, before = agent.wait_for("commanding")
+    good = encode(on)
+    garbage = [
+        np.random.default_rng(1).bytes(28),
+        good[:20],  # truncated command
+        good + b"\x00",  # one byte too many
+        b"XCR1" + good[4:],  # bad magic
+        good[:6] + struct.pack("<H", 0x8001) + good[8:],  # unknown flag bit
+        encode(Sample(seq=1, timestamp_ns=0, command_seq=0, counts=(1, 2, 3))),
+        encode(Hello(seq=0, timestamp_ns=0, agent="virtual", channels=("a",), adc_bits=16,
+                     adc_range_V=10.0)),
+    ]
+    for data in garbage:
+        client.send_raw(data)
+    client.send_raw(good)  # a duplicate
+    client.send_raw(encode(client.command(seq=(on.seq - 5) % 2**32)))  # late (across the wrap)
+    off = client.send()
+    _, after = agent.wait_for("idle")
+    answered = [s.command_seq for _, s in samples(client.collect(quiet_s=0.1))]
+    assert answered == [on.seq, off.seq]
+    delta = {k: after["counters"][k] - before["counters"][k] for k in before["counters"]}
+    assert (delta["garbage"], delta["old"], delta["commands"]) == (len(garbage), 2, 1)
+
+    # a hello resets the newest sequence number; seq wraps at 2^32
+    client.send(hello=True, seq=2**32 - 1)
+    assert isinstance(client.recv(), Hello) and client.sample().command_seq == 2**32 - 1
+    client.send(seq=2**32 - 2)  # older: ignored
+    client.send(seq=0)  # newer than 2^32 − 1
+    assert [s.command_seq for _, s in samples(client.collect(quiet_s=0.1))] == [0]
+
+
+def test_an_estop_disables_the_driver_until_a_command_without_it(agent: Agent,
+                                                                 client: Client) -> None:
+    client.hello()
+    client.send(0.3, enable=True)
+    assert client.sample().driver_enabled
+    agent.wait_for("commanding")
+    for _ in range(2):
+        client.send(0.3, enable=True, estop=True)
+        stopped = client.sample()
+        assert (stopped.estopped, stopped.driver_enabled) == (True, False)
+        assert stopped.truth is not None and stopped.truth.i_coil == 0.0
+    _, line = agent.wait_for("estop")
+    assert line["peer"] == f"127.0.0.1:{client.sock.getsockname()[1]}"
+    client.send(0.3, enable=True)
+    resumed = client.sample()
+    assert (resumed.estopped, resumed.driver_enabled) == (False, True)
+    agent.wait_for("commanding")
+    client.send()
+    client.sample()
+    agent.wait_for("idle")
+
+
+def test_the_virtual_end_stop_latches_until_an_enable_clear_command(tmp_path: Path) -> None:
+    rig_file = tmp_path / "rig.toml"
+    rig_file.write_text("[limits]\nsuspension_travel_limit_m = 0.004\n")
+    agent = Agent("--rig-file", str(rig_file))
+    client = Client(agent.port)
+    try:
+        agent.start()
+        client.hello()
+        tripped: Sample | None = None
+        for _ in paced(0.001, 1.0):
+            client.send(1.0, enable=True, watchdog_ms=500)
+            got = [s for _, s in samples(client.collect())]
+            tripped = next((s for s in got if s.limit_tripped), None)
+            if tripped is not None:
+                break
+        assert tripped is not None and not tripped.driver_enabled
+        assert tripped.truth is not None and tripped.truth.zsusp <= -0.004
+        _, line = agent.wait_for("limit_trip")
+        assert line["duty"] == 0 and line["driver_was_enabled"]
+        client.send(1.0, enable=True)  # still latched: the driver stays off
+        held = [s for _, s in samples(client.collect(quiet_s=0.05))][-1]
+        assert (held.limit_tripped, held.driver_enabled) == (True, False)
+        for _ in paced(0.001, 1.0):  # the rig settles back inside the limit
+            client.send()
+        agent.wait_for("idle")
+        client.collect(quiet_s=0.05)
+        client.send(0.0, enable=True)
+        assert client.sample().driver_enabled
+        agent.wait_for("commanding")
+    finally:
+        client.close()
+        agent.close()
+
+
+# --- fault injection, stop --------------------------------------------------------------
+
+
+def test_drop_loses_datagrams_each_way_reproducibly_and_sigterm_reports_counters() -> None:
+    agents = [Agent("--drop", "0.5", "--seed", "7") for _ in range(2)]  # started together
+    clients: list[Client] = []
+    try:
+        for a in agents:
+            a.start()
+            clients.append(Client(a.port))
+        n = 400
+        received: list[list[tuple[float, Message]]] = [[], []]
+        for k in paced(0.001, n / 1000):
+            for c, got in zip(clients, received, strict=True):
+                c.send(hello=k == 0)
+                got += c.collect()
+        answered = []
+        for c, got in zip(clients, received, strict=True):
+            got += c.collect(quiet_s=0.1)
+            answered.append({s.command_seq for _, s in samples(got)})
+        assert answered[0] == answered[1]  # the same seed loses the same datagrams
+        assert 0.10 * n < len(answered[0]) < 0.45 * n  # (1 − 0.5)² = 25 % get through
+        for a, got in zip(agents, received, strict=True):
+            code, stopped = a.terminate()
+            assert (code, stopped["reason"]) == (0, "SIGTERM")
+            counts = stopped["counters"]
+            assert counts["dropped_in"] + counts["commands"] == n
+            assert 0.35 * n < counts["dropped_in"] < 0.65 * n
+            assert counts["samples"] == len(samples(got))
+            hellos = sum(isinstance(m, Hello) for _, m in got)
+            assert counts["hellos"] == hellos <= 1
+            # one hello attempted (to the first command that got through), one sample each
+            assert counts["samples"] + counts["hellos"] + counts["dropped_out"] == (
+                counts["commands"] + 1)
+    finally:
+        for c in clients:
+            c.close()
+        for a in agents:
+            a.close()
+
+
+def test_delay_sends_every_datagram_late_without_blocking() -> None:
+    agent = Agent("--delay-ms", "20")
+    client = Client(agent.port)
+    try:
+        agent.start()
+        received = []
+        for k in paced(0.005, 0.1):
+            client.send(hello=k == 0)
+            received += client.collect()
+        received += client.collect(quiet_s=0.15)
+        got = samples(received)
+        assert [s.command_seq for _, s in got] == list(range(1, 21))
+        latency = [t - client.sent_at[s.command_seq] for t, s in got]
+        assert min(latency) >= 0.020  # s
+        assert max(latency) < 0.1  # one queue, not 20 ms per datagram in turn
+        assert agent.terminate()[0] == 0
+    finally:
+        client.close()
+        agent.close()
+
+
+def test_a_stall_freezes_the_agent_once_then_the_watchdog_notices() -> None:
+    agent = Agent("--stall-after", "0.2", "--stall-ms", "100")
+    client = Client(agent.port)
+    try:
+        agent.start()
+        client.hello()
+        received = []
+        start = time.monotonic()
+        for _ in paced(0.001, 0.6):
+            client.send(0.1, enable=True)
+            received += client.collect()
+        client.send()
+        received += client.collect(quiet_s=0.1)
+        got = samples(received)
+        times = np.array([t for t, _ in got])
+        gaps = np.diff(times)
+        widest = int(np.argmax(gaps))
+        assert 0.09 <= gaps[widest] < 0.25  # s: the 100 ms stall
+        assert 0.15 <= times[widest] - start < 0.45
+        assert np.sort(gaps)[-2] < 0.08  # only once
+        after = got[widest + 1][1]
+        assert after.watchdog_tripped  # the watchdog found the 100 ms gap after the stall
+        states = [agent.wait_for(s)[1] for s in ("stall", "stall", "watchdog_trip",
+                                                 "commanding")]
+        assert (states[0]["phase"], states[0]["stall_ms"]) == ("start", 100.0)
+        assert states[1]["phase"] == "end" and states[1]["stalled_ms"] >= 100.0
+        assert 50 <= states[1]["counters"]["stalled"] <= 150  # commands sent meanwhile
+        assert states[2]["since_ms"] >= 100.0
+        code, stopped = agent.terminate()
+        assert code == 0 and stopped["counters"]["stalled"] == states[1]["counters"]["stalled"]
+    finally:
+        client.close()
+        agent.close()
+
+
+def test_run_agent_in_process_stops_on_its_stop_event() -> None:
+    log = io.StringIO()
+    stop = threading.Event()
+    result: list[int] = []
+    backend = VirtualBackend(RigConfig(), seed=0, truth=False)
+    thread = threading.Thread(target=lambda: result.append(
+        run_agent(backend, "127.0.0.1", 0, faults=Faults(), log=log, stop_event=stop)))
+    thread.start()
+    client = None
+    try:
+        deadline = time.monotonic() + 10
+        while not log.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        listening = json.loads(log.getvalue().splitlines()[0])
+        assert listening["state"] == "listening" and listening["port"] > 0  # port 0: any
+        client = Client(listening["port"])
+        assert client.hello().truth is None  # truth=False
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        if client is not None:
+            client.close()
+    assert not thread.is_alive() and result == [0]
+    lines = [json.loads(text) for text in log.getvalue().splitlines()]
+    assert [line["state"] for line in lines] == ["listening", "idle", "stopped"]
+    assert lines[-1]["reason"] == "stop_event"
+    assert lines[-1]["counters"]["commands"] == lines[-1]["counters"]["samples"] == 1
+
+
+# --- command line -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("options", "named"), [
+    (["--virtual", "--port", "70000"], "port"),
+    (["--virtual", "--port", "nine"], "port"),
+    (["--virtual", "--drop", "1"], "drop"),
+    (["--virtual", "--drop", "-0.1"], "drop"),
+    (["--virtual", "--delay-ms", "1001"], "delay_ms"),
+    (["--virtual", "--stall-ms", "100"], "stall_ms"),
+    (["--virtual", "--stall-after", "1"], "stall_after_s"),
+    (["--virtual", "--stall-after", "1", "--stall-ms", "0"], "stall_ms"),
+    (["--virtual", "--seed", "-1"], "seed"),
+    (["--virtual", "--rig-file", "/nonexistent/rig.toml"], "rig_file"),
+    (["--sysfs", "board.toml", "--rig-file", "rig.toml"], "rig_file"),
+    (["--virtual", "--sysfs", "board.toml"], "--sysfs"),
+    ([], "--virtual"),
+])
+def test_bad_options_exit_2_with_one_line(options: list[str], named: str,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["agent", *options]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and named in err, err
+
+
+def test_a_port_in_use_exits_2_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        assert main(["agent", "--virtual", "--port", str(port)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert f"port: cannot bind UDP 127.0.0.1:{port}" in err
+
+
+def test_a_bad_option_in_a_real_process_prints_no_traceback() -> None:
+    done = subprocess.run([sys.executable, "-m", "server.cli", "agent", "--virtual",
+                           "--drop", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stdout) == (2, "")
+    assert done.stderr == "quartercar: error: drop: must be >= 0 and < 1, got 2\n"
+
+
+def test_the_docs_describe_every_option_state_and_counter() -> None:
+    doc = DOC.read_text(encoding="utf-8")
+    commands = argparse.ArgumentParser().add_subparsers()
+    agent = add_agent_parser(lambda name, handler, help_text: commands.add_parser(name))
+    options = [o for action in agent._actions for o in action.option_strings
+               if o.startswith("--") and o != "--help"]
+    assert len(options) == 11
+    for option in options:
+        assert f"| `{option}" in doc, f"{option} is not in the options table of docs/agents.md"
+    for state in LOG_STATES:
+        assert f"### `{state}`" in doc, f"log state {state} has no section in docs/agents.md"
+    for counter in dataclasses.fields(Counters):
+        assert f"| `{counter.name}` |" in doc, f"counter {counter.name} is not documented"
+    assert "## The sysfs board agent\n\nSee docs/board-agent.md.\n" in doc
