@@ -24,11 +24,17 @@ from typing import Any
 import numpy as np
 
 from server.riglink import RigLink
+from server.rigprotocol import Sample
 from sim.params import RigConfig
 from sim.rigloop import MeasuredLoop
 from sim.scenario import Scenario
 
 FINAL_COMMANDS = 3
+
+
+def _truth_of(sample: Sample) -> tuple[float, float, float, float, float] | None:
+    t = sample.truth
+    return None if t is None else (t.zsusp, t.vs, t.zt, t.vu, t.i_coil)
 
 
 class NetworkRun(MeasuredLoop):
@@ -40,6 +46,7 @@ class NetworkRun(MeasuredLoop):
         self.watchdog_s = rig.link.server_watchdog_ms * 1e-3
         first = link.handshake(rig.link.handshake_timeout_s)
         self.hold(first.values)
+        self._truth = _truth_of(first.sample)
         self._estop_sent = False
         self.rig_estopped = False
 
@@ -49,7 +56,6 @@ class NetworkRun(MeasuredLoop):
             return np.empty(0)
         got = self.link.receive()
         now = time.perf_counter()
-        truth = None
         if got is None:
             silent = now - self.link.last_sample_s
             if silent > self.watchdog_s:
@@ -71,10 +77,9 @@ class NetworkRun(MeasuredLoop):
                 self.estop()
                 self.events[-1]["source"] = "rig"
                 self.rig_estopped = True
-            if flags.truth is not None:
-                t = flags.truth
-                truth = (t.zsusp, t.vs, t.zt, t.vu, t.i_coil)
-        row = self.step_measured(None if got is None else got.values, truth)
+            self._truth = _truth_of(flags)
+        # a stale tick holds the last sample's values and its truth
+        row = self.step_measured(None if got is None else got.values, self._truth)
         if self.rig_estopped and self.status == "running":
             self.status = "estopped"
         estop = bool(self._mem_estop())

@@ -12,13 +12,14 @@ Nothing here blocks: the socket is non-blocking and `receive` drains whatever ar
 datagram is decoded (server.rigprotocol); what does not decode, or is not a sample or hello,
 is garbage: counted and dropped. A sample not newer than the newest accepted one (late or
 duplicated) is counted as old and dropped. The round trip of a tick is the time from sending
-a command to receiving the sample that names it (command_seq).
+a command to the kernel's receive stamp of the sample that names it (command_seq).
 """
 
 from __future__ import annotations
 
 import contextlib
 import socket
+import struct
 import time
 from dataclasses import dataclass, field
 
@@ -31,6 +32,21 @@ from sim.calibration import RIG_CHANNELS, Calibration
 SEND_RING = 4096
 """Send times kept for round trips (a sample answering an older command is not timed)."""
 HANDSHAKE_RESEND_S = 0.02
+
+
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_TIMESPEC = struct.Struct("@qq")
+_STAMP_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
+
+
+def _arrival_ns(ancillary: list[tuple[int, int, bytes]]) -> int:
+    """When the kernel received the datagram (SO_TIMESTAMPNS, CLOCK_REALTIME) [ns]; now
+    when it gave no stamp. A round trip timed at the next tick would be a tick too long."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            return int(sec) * 1_000_000_000 + int(nsec)
+    return time.time_ns()
 
 
 class RigLinkError(RuntimeError):
@@ -98,6 +114,8 @@ class RigLink:
         self.last_sample_s = time.perf_counter()
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        with contextlib.suppress(AttributeError, OSError):  # not Linux: stamped on reading
+            self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
         try:
             self._sock.connect(self.address)
             self._sock.setblocking(False)
@@ -115,7 +133,7 @@ class RigLink:
              road_m: float | None = None, hello: bool = False) -> None:
         """One command (never blocks; a full socket buffer or a refused port drops it)."""
         self._seq = (self._seq + 1) % 2**32
-        now = time.perf_counter()
+        now = time.time_ns() * 1e-9  # the clock of the kernel's receive stamps
         command = rp.Command(seq=self._seq, timestamp_ns=time.monotonic_ns(),
                              duty=min(max(duty, -1.0), 1.0), enable=enable and not estop,
                              estop=estop, watchdog_ms=self.agent_watchdog_ms,
@@ -133,16 +151,16 @@ class RigLink:
         newest: Received | None = None
         while True:
             try:
-                data = self._sock.recv(65536)
+                data, ancillary, _, _ = self._sock.recvmsg(65536, _STAMP_SPACE)
             except (BlockingIOError, InterruptedError):
                 return newest
             except ConnectionRefusedError:  # ICMP port unreachable: nobody listens there
                 continue
-            got = self._accept(data)
+            got = self._accept(data, _arrival_ns(ancillary))
             if got is not None:
                 newest = got
 
-    def _accept(self, data: bytes) -> Received | None:
+    def _accept(self, data: bytes, arrived_ns: int) -> Received | None:
         c = self.counters
         try:
             message = rp.decode(data)
@@ -168,7 +186,7 @@ class RigLink:
         sent = self._sent_at[message.command_seq % SEND_RING]
         if np.isfinite(sent):
             c.answered += 1
-            c.rtt.add(now - float(sent))
+            c.rtt.add(max(0.0, arrived_ns * 1e-9 - float(sent)))
             self._sent_at[message.command_seq % SEND_RING] = np.nan
         self.last_sample_s = now
         counts = np.array([message.counts[i] for i in self._index], dtype=float)

@@ -94,6 +94,7 @@ import numpy as np
 
 from server.lateness import Lateness
 from server.netrun import NetworkRun
+from server.realtime import set_realtime_priority
 from server.riglink import RigLink, RigLinkError, parse_rig_url
 from sim import validate
 from sim.calibration import Calibration
@@ -117,8 +118,6 @@ FLUSH_BYTES = 32768
 START_LEAD_S = 1e-3
 """Tick 0 is due this long after the run is built, so sending RunStarted never makes it late."""
 REPLY_GRACE_S = 0.2
-RT_PRIORITY = 10
-"""SCHED_FIFO priority of a realtime run (low among real-time tasks: kernel threads go first)."""
 FLAT_ROAD = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}
 
 _HEADER = struct.Struct("<Q")
@@ -532,23 +531,6 @@ def _loop_main(cmd: Connection, data: Connection, replies: Connection, estop: An
         loop.serve()
 
 
-def _set_realtime_priority(on: bool) -> bool:
-    """SCHED_FIFO at RT_PRIORITY (on) or the normal policy (off) for this process, where the
-    OS permits it and there are two cores or more; whether it now runs at real-time priority.
-    (A spinning real-time task would otherwise leave the web side, and its e-stop route, only
-    the kernel's 5 % real-time throttling margin.)"""
-    try:
-        if on:
-            if len(os.sched_getaffinity(0)) < 2:  # never starve the web side of its only core
-                return False
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError):  # not Linux, or not permitted
-        return False
-    return on
-
-
 def _wait_until(due: float) -> float:
     """Sleep until SPIN_S before `due`, spin to it; the time the tick starts."""
     now = time.perf_counter()
@@ -641,7 +623,7 @@ class _Loop:
             return
         self.running.value = run_id
         self.reply(request_id, "ok", None)
-        rt = self.priority and pace == "realtime" and _set_realtime_priority(True)
+        rt = self.priority and pace == "realtime" and set_realtime_priority(True)
         try:
             self.drive(run_id, scenario, sim, pace, seq, rt)
         except (_ParentGoneError, BrokenPipeError):
@@ -654,7 +636,7 @@ class _Loop:
         finally:
             self.running.value = -1
             if rt:
-                _set_realtime_priority(False)
+                set_realtime_priority(False)
             if isinstance(sim, NetworkRun):
                 sim.finish()
 

@@ -206,3 +206,11 @@ def estimate(packed: np.ndarray, x_hat: np.ndarray, u: float, y0: float, y1: flo
     x_hat[1] = p1 + _dot4(packed, 1, PACK_K, r0, r1, r2, r3)
     x_hat[2] = p2 + _dot4(packed, 2, PACK_K, r0, r1, r2, r3)
     x_hat[3] = p3 + _dot4(packed, 3, PACK_K, r0, r1, r2, r3)
+
+
+@kernel
+def predict(packed: np.ndarray, x_hat: np.ndarray, u: float) -> None:
+    """x̂ ← Ad·x̂ + Bd·u in place: a tick without a fresh measurement (nothing to correct)."""
+    x0, x1, x2, x3 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
+    for i in range(4):
+        x_hat[i] = _dot4(packed, i, PACK_AD, x0, x1, x2, x3) + packed[i, PACK_BD] * u

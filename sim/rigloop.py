@@ -7,7 +7,8 @@ no fresh sample came (the last one is held and the row is marked stale) and:
 
  1. low-passes the load cell as the simulator does (sim.sensors.lowpass, actuator.filter_hz);
  2. updates the steady-state Kalman filter (sim.estimator) with u = the unfiltered force:
-    x̂ = [zsusp, żs, zt, żu]. LQR and skyhook act on x̂ (a rig has no "true" state);
+    x̂ = [zsusp, żs, zt, żu] (a stale tick only predicts: a held sample is no news). LQR
+    and skyhook act on x̂ (a rig has no "true" state);
  3. computes the outer controller and the coil's duty with the very functions of the
     simulated tick (sim.kernel.outer_control, coil_duty): force PID on the measured force,
     position PID on the measured deflection, open-loop voltage;
@@ -37,7 +38,7 @@ from sim import kernel as k
 from sim.calibration import Calibration
 from sim.controlloop import ControlLoop
 from sim.errors import ParameterError
-from sim.estimator import estimate
+from sim.estimator import estimate, predict
 from sim.jit import kernel
 from sim.params import RigConfig
 from sim.plant import KT, STATIC_TIRE, mechanics_vector, tire_force
@@ -61,14 +62,17 @@ def measured_tick(
     ref_table: np.ndarray, force_gains: np.ndarray, force_pid: np.ndarray,
     position_gains: np.ndarray, position_pid: np.ndarray, filt_coef: np.ndarray,
     filt_state: np.ndarray, estimator: np.ndarray, x_hat: np.ndarray, mem: np.ndarray,
-    y: np.ndarray, row: np.ndarray,
+    y: np.ndarray, fresh: bool, row: np.ndarray,
 ) -> int:
     """One tick on measurements y (module docstring); STATUS_OK or STATUS_TRIPPED."""
     t = tick * period
     zr = signal_at(road_kind, road_par, road_table, t)[0]
     f_raw, zsusp, zt, acc_s, acc_u = y[0], y[1], y[2], y[3], y[4]
     f_meas = lowpass(f_raw, filt_coef, filt_state)
-    estimate(estimator, x_hat, f_raw, zsusp, zt, acc_s, acc_u)
+    if fresh:
+        estimate(estimator, x_hat, f_raw, zsusp, zt, acc_s, acc_u)
+    else:  # a held sample is no news: predict only
+        predict(estimator, x_hat, f_raw)
     f_cmd, ref = k.outer_control(ctrl_kind, ctrl, x_hat[0], x_hat[1], x_hat[2], x_hat[3], t,
                                  ref_kind, ref_par, ref_table)
     off = mem[k.MEM_ESTOP] != 0.0 or mem[k.MEM_TRIP] != 0.0
@@ -165,7 +169,7 @@ class MeasuredLoop(ControlLoop):
             self.tick, self.period, self._vsup, self._mech, self._lim, *self._road,
             self._ctrl_kind, self._ctrl, *self._ref, self._force_gains, self._force_pid,
             self._position_gains, self._position_pid, self._filt_coef, self._filt_state,
-            self._estimator, self._x_hat, self._mem, self._held, row)
+            self._estimator, self._x_hat, self._mem, self._held, not stale, row)
         row[_STALE] = 1.0 if stale else 0.0
         row[_STALE + 1:] = truth if truth is not None else math.nan
         self.duty = float(row[15])

@@ -5,6 +5,7 @@ the same port and data folder, HTTP calls and a stream connection."""
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import socket
 import subprocess
@@ -30,19 +31,23 @@ class Server:
     """`python -m server.cli serve` on a loopback port, with its data folder; restartable on
     the same port and folder."""
 
-    def __init__(self, data: Path, port: int | None = None, token: str | None = None) -> None:
+    def __init__(self, data: Path, port: int | None = None, token: str | None = None,
+                 rig: str | None = None) -> None:
         self.data = data
         self.token = token
+        self.rig = rig
         self.port = port if port is not None else free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[str] | None = None
 
     def start(self, timeout_s: float = 90.0) -> None:
         token = ["--token", self.token] if self.token else []
+        rig = ["--rig", self.rig] if self.rig else []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
-             "--data", str(self.data), *token],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             "--data", str(self.data), *token, *rig],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
         deadline = time.monotonic() + timeout_s  # the first start may compile the simulator
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -82,14 +87,20 @@ class Server:
             self.proc.send_signal(signal.SIGKILL)
             self.proc.wait(timeout=10)
 
+    def kill_all(self) -> None:
+        """SIGKILL to the web process and its loop process at once (a power cut)."""
+        if self.proc is not None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=10)
+
     def stream(self) -> ClientConnection:
         return connect(f"ws://127.0.0.1:{self.port}/api/stream", max_size=2**24)
 
 
 @contextlib.contextmanager
-def serving(data: Path) -> Iterator[Server]:
+def serving(data: Path, rig: str | None = None) -> Iterator[Server]:
     """A started server on a data folder, stopped on leaving."""
-    s = Server(data)
+    s = Server(data, rig=rig)
     s.start()
     try:
         yield s

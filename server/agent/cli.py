@@ -49,6 +49,9 @@ def add_agent_parser(add: AddCommand) -> argparse.ArgumentParser:
                        help="seed of the sensor noise and of --drop, 0 to 2^63 - 1 (0)")
     agent.add_argument("--no-truth", action="store_true",
                        help="the virtual agent sends no simulation truth in its samples")
+    agent.add_argument("--normal-priority", action="store_true",
+                       help="do not ask for real-time scheduling (SCHED_FIFO, where "
+                       "permitted, is the default: a late agent leaves ticks without data)")
     faults = agent.add_argument_group("fault injection (testing a server against a bad link)")
     faults.add_argument("--drop", default="0", metavar="F",
                         help="fraction of datagrams lost each way, in [0, 1) (0)")
@@ -97,4 +100,5 @@ def cmd_agent(args: argparse.Namespace) -> int:
     port = validate.integer("port", _number(args.port), 1, 65535)
     faults = faults_of(args)
     backend = _backend(args, faults.seed)
-    return run_agent(backend, args.host, port, faults=faults, log=sys.stdout)
+    return run_agent(backend, args.host, port, faults=faults, log=sys.stdout,
+                     realtime=not args.normal_priority)

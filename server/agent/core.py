@@ -28,6 +28,7 @@ from typing import IO, Any, Protocol
 
 import numpy as np
 
+from server.realtime import set_realtime_priority
 from server.rigprotocol import (
     Command,
     Hello,
@@ -171,12 +172,16 @@ def bind_udp(host: str, port: int) -> socket.socket:
 
 
 def run_agent(backend: Backend, host: str, port: int, *, faults: Faults, log: IO[str],
-              stop_event: threading.Event | None = None) -> int:
+              stop_event: threading.Event | None = None, realtime: bool = False) -> int:
     """Serve qcr1 on UDP (host, port) until SIGTERM, SIGINT or stop_event; 0 when stopped.
 
     Takes ownership of ``backend``: it is closed (duty 0, driver disabled) whatever ends the
     loop. Signal handlers are installed only when called from the main thread. A port that
-    cannot be bound is a ParameterError of "port" (or "host").
+    cannot be bound is a ParameterError of "port" (or "host"). ``realtime``: ask for
+    SCHED_FIFO (server.realtime) where the OS permits it: the agent sleeps between commands,
+    and at normal priority a busy machine wakes it late (measured on loopback with the
+    server's loop at real-time priority: 13-23 % of ticks without a fresh sample, against
+    0.3 % with it); the listening line says whether it got it.
     """
     try:
         sock = bind_udp(host, port)
@@ -189,7 +194,7 @@ def run_agent(backend: Backend, host: str, port: int, *, faults: Faults, log: IO
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 previous[sig] = signal.signal(sig, agent.on_signal)
-        agent.log_listening(host)
+        agent.log_listening(host, set_realtime_priority(True) if realtime else False)
         reason = agent.run(stop_event)
     finally:
         for sig, handler in previous.items():
@@ -257,11 +262,11 @@ class _Agent:
         self._out.write(json.dumps(line) + "\n")
         self._out.flush()
 
-    def log_listening(self, host: str) -> None:
+    def log_listening(self, host: str, realtime: bool) -> None:
         b = self._backend
         self._log("listening", host=host, port=self._sock.getsockname()[1], agent=b.kind,
                   channels=list(b.channels), adc_bits=b.adc_bits, adc_range_V=b.adc_range_V,
-                  faults=asdict(self._faults))
+                  faults=asdict(self._faults), realtime_priority=realtime)
 
     def log_stopped(self, reason: str) -> None:
         self._log("stopped", reason=reason, unsent=len(self._queue),

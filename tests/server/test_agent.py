@@ -531,7 +531,7 @@ def test_the_docs_describe_every_option_state_and_counter() -> None:
     agent = add_agent_parser(lambda name, handler, help_text: commands.add_parser(name))
     options = [o for action in agent._actions for o in action.option_strings
                if o.startswith("--") and o != "--help"]
-    assert len(options) == 11
+    assert len(options) == 12
     for option in options:
         assert f"| `{option}" in doc, f"{option} is not in the options table of docs/agents.md"
     for state in LOG_STATES:

@@ -1,0 +1,227 @@
+"""The hardware loop with real processes on loopback: `quartercar serve --rig udp://` driving a
+`quartercar agent --virtual` (issue 5, "What it must show").
+
+Each test starts its own agent and server (a kill leaves nothing to share); a run is the
+thesis's bump with LQR through the voice coil, on the estimated state.
+"""
+
+from __future__ import annotations
+
+import io
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from live_agent import Agent
+from live_server import Server
+
+from sim.presets import preset
+from sim.rigloop import RIG_COLUMNS
+from sim.scenario import scenario_from_mapping
+from sim.simulator import simulate
+
+pytestmark = pytest.mark.slow
+
+
+def bump(duration_s: float = 3.0) -> dict[str, Any]:
+    scenario = preset("bump-lqr-actuator")
+    scenario["duration_s"] = duration_s
+    return scenario
+
+
+@pytest.fixture
+def agent(request: pytest.FixtureRequest) -> Iterator[Agent]:
+    marker = request.node.get_closest_marker("agent_options")
+    a = Agent(*(marker.args if marker else ()))
+    a.start()
+    try:
+        yield a
+    finally:
+        a.stop()
+
+
+@pytest.fixture
+def server(tmp_path: Path, agent: Agent) -> Iterator[Server]:
+    s = Server(tmp_path / "data", rig=agent.url)
+    s.start()
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+def start(server: Server, scenario: dict[str, Any]) -> int:
+    r = server.post("/api/runs", json={"scenario": scenario})
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def wait_end(server: Server, run_id: int, timeout_s: float = 30.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run: dict[str, Any] = server.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("queued", "running"):
+            return run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end within {timeout_s} s")
+
+
+def wait_samples(server: Server, run_id: int, n: int, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = server.get(f"/api/runs/{run_id}").json()
+        assert run["status"] in ("queued", "running"), run
+        if run["n_samples"] >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not reach {n} samples")
+
+
+def trace(server: Server, run_id: int) -> dict[str, np.ndarray]:
+    text = server.get(f"/api/runs/{run_id}/csv").text
+    header = text.split("\n", 1)[0].split(",")
+    data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def link_event(run: dict[str, Any]) -> dict[str, Any]:
+    (event,) = [e for e in run["events"] if e["kind"] == "link"]
+    return event
+
+
+def test_a_bump_through_the_network_rig_matches_the_in_process_test(
+        server: Server, agent: Agent) -> None:
+    scenario = bump()
+    run = wait_end(server, start(server, scenario))
+    assert run["status"] == "finished", run
+    got = trace(server, run["id"])
+    assert tuple(got) == RIG_COLUMNS
+    ticks = 3001
+    assert run["n_samples"] == ticks and len(got["t"]) == ticks  # every tick has its row
+    np.testing.assert_allclose(got["t"], np.arange(ticks) / 1000.0, atol=1e-12)
+
+    offline, _ = simulate(scenario_from_mapping(
+        {**scenario, "controller": {**scenario["controller"], "state": "estimated"}}))
+    reference = offline.column("zsusp")
+    peak = np.max(np.abs(reference))
+    error = np.max(np.abs(got["zsusp"] - reference)) / peak
+    assert error < 0.05, f"zsusp differs by {error:.1%} of peak"
+    # what the CSV shows comes from the measurements; the virtual rig's truth is beside them
+    assert np.array_equal(got["zsusp"], got["zsusp_meas"])
+    assert np.max(np.abs(got["zsusp_true"] - got["zsusp"])) < 0.02 * peak
+    assert np.all(np.isnan(got["i_coil"])) and np.all(np.isfinite(got["i_coil_true"]))
+    link = link_event(run)
+    assert link["commands_sent"] >= ticks and link["garbage"] == 0
+    assert got["stale"].sum() == link["stale_ticks"]
+    stats = server.get("/api/stats").json()["loop"]
+    assert stats["link"]["commands_sent"] >= ticks
+
+
+def test_the_agent_killed_fails_the_run_within_0_2_s(server: Server, agent: Agent) -> None:
+    run_id = start(server, bump(20.0))
+    wait_samples(server, run_id, 500)
+    killed = agent.kill()
+    while (status := server.get(f"/api/runs/{run_id}").json()["status"]) == "running":
+        assert time.monotonic() - killed < 2.0
+        time.sleep(0.005)
+    took = time.monotonic() - killed
+    run = server.get(f"/api/runs/{run_id}").json()
+    assert status == "failed" and "rig watchdog" in run["error"], run
+    assert took < 0.2, f"the run failed {took * 1e3:.0f} ms after the agent was killed"
+    trips = [e for e in run["events"] if e["kind"] == "trip"]
+    assert trips and trips[0]["limit"] == "rig_watchdog"
+
+    # the server carries on: an agent on the same port again, and a new run goes
+    again = Agent(*agent.options)
+    again.port, again.url = agent.port, agent.url
+    again.start()
+    try:
+        assert wait_end(server, start(server, bump(0.5)))["status"] == "finished"
+    finally:
+        again.stop()
+
+
+def test_the_server_killed_trips_the_agents_watchdog_within_0_1_s(
+        server: Server, agent: Agent) -> None:
+    run_id = start(server, bump(20.0))
+    wait_samples(server, run_id, 500)
+    killed = time.monotonic()
+    server.kill_all()
+    at, line = agent.wait_for("watchdog_trip", 2.0)
+    assert line["duty"] == 0
+    assert at - killed < 0.1, f"the agent tripped {(at - killed) * 1e3:.0f} ms after the kill"
+
+
+@pytest.mark.agent_options("--stall-after", "1.0", "--stall-ms", "100")
+def test_an_agent_stalled_for_100_ms_trips_the_run(server: Server, agent: Agent) -> None:
+    run = wait_end(server, start(server, bump(5.0)))
+    assert run["status"] == "failed" and "rig watchdog" in run["error"], run
+    assert 800 < run["n_samples"] < 3000
+    agent.wait_for("stall", 2.0)
+
+
+@pytest.mark.agent_options("--drop", "0.05", "--seed", "7")
+def test_five_percent_loss_completes_with_the_losses_counted(
+        server: Server, agent: Agent) -> None:
+    run = wait_end(server, start(server, bump()))
+    assert run["status"] == "finished", run
+    got = trace(server, run["id"])
+    assert run["n_samples"] == 3001 and len(got["t"]) == 3001  # no tick is missing
+    link = link_event(run)
+    # each way loses 5 %: about 10 % of the round trips, each a tick without fresh data
+    assert 0.04 * 3001 < link["lost"] < 0.2 * 3001, link
+    assert link["stale_ticks"] == got["stale"].sum() > 0.04 * 3001
+    assert set(np.unique(got["stale"])) == {0.0, 1.0}
+    stats = server.get("/api/stats").json()["loop"]
+    assert stats["link"]["lost"] == link["lost"]
+
+
+def test_garbage_at_the_agent_is_counted_and_the_run_goes_on(
+        server: Server, agent: Agent) -> None:
+    run_id = start(server, bump(2.0))
+    wait_samples(server, run_id, 200)
+    rng = np.random.default_rng(5)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as spray:
+        for i in range(200):
+            size = int(rng.integers(0, 80))
+            data = rng.bytes(size) if i % 2 else b"QCR1\x01\x01" + rng.bytes(size)
+            spray.sendto(data, ("127.0.0.1", agent.port))
+            time.sleep(0.002)
+    run = wait_end(server, run_id)
+    assert run["status"] == "finished", run
+    agent.stop()
+    (stopped,) = [line for _, line in _drain(agent) if line["state"] == "stopped"]
+    assert stopped["counters"]["garbage"] >= 200
+
+
+def _drain(agent: Agent) -> list[tuple[float, dict[str, Any]]]:
+    out = list(agent.seen)
+    while not agent.lines.empty():
+        out.append(agent.lines.get())
+    return out
+
+
+def test_estop_reaches_the_agent_at_once(server: Server, agent: Agent) -> None:
+    run_id = start(server, bump(10.0))
+    wait_samples(server, run_id, 300)
+    pressed = time.monotonic()
+    assert server.post("/api/estop").status_code == 200
+    at, _ = agent.wait_for("estop", 2.0)
+    assert at - pressed < 0.1
+    assert wait_end(server, run_id)["status"] == "estopped"
+
+
+def test_a_rig_test_needs_the_voice_coil_and_an_answering_agent(
+        server: Server, agent: Agent, tmp_path: Path) -> None:
+    ideal = preset("bump-lqr")
+    r = server.post("/api/runs", json={"scenario": ideal})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-2:] == ["actuator", "kind"]
+    agent.stop()
+    r = server.post("/api/runs", json={"scenario": bump(1.0)})
+    assert r.status_code == 503 and "does not answer" in r.json()["detail"], r.text
+    runs = server.get("/api/runs").json()
+    assert runs[0]["status"] == "failed"
