@@ -43,6 +43,7 @@ ROOT = Path(__file__).resolve().parent.parent
 HTTP = urllib.request.build_opener(urllib.request.ProxyHandler({}))  # loopback: no proxy
 START_TIMEOUT_S = 120.0  # the first start after an edit of sim/ compiles (~30 s)
 LIVE = ("queued", "running")
+CHILDREN: list[tuple[subprocess.Popen[bytes], int]] = []  # each with the signal that stops it
 
 
 class BenchError(RuntimeError):
@@ -63,10 +64,12 @@ def api(port: int, path: str, body: dict[str, Any] | None = None) -> Any:
         return json.load(response)
 
 
-def spawn(args: list[str], out: Path) -> subprocess.Popen[bytes]:
+def spawn(args: list[str], out: Path, stop_signal: int) -> subprocess.Popen[bytes]:
     with open(out, "wb") as log:  # its own session: a Ctrl-C here reaches only this script
-        return subprocess.Popen([sys.executable, "-m", "server.cli", *args], cwd=ROOT,
+        proc = subprocess.Popen([sys.executable, "-m", "server.cli", *args], cwd=ROOT,
                                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    CHILDREN.append((proc, stop_signal))
+    return proc
 
 
 def wait_until(proc: subprocess.Popen[bytes], log: Path, what: str, ready: Any) -> None:
@@ -81,21 +84,22 @@ def wait_until(proc: subprocess.Popen[bytes], log: Path, what: str, ready: Any) 
     raise BenchError(f"{what} did not come up within {START_TIMEOUT_S:.0f} s")
 
 
-def start_agent(tmp: Path, port: int, drop: float) -> subprocess.Popen[bytes]:
+def start_agent(tmp: Path, port: int, drop: float) -> None:
     log = tmp / "agent.log"
-    proc = spawn(["agent", "--virtual", "--port", str(port), "--drop", str(drop)], log)
+    proc = spawn(["agent", "--virtual", "--port", str(port), "--drop", str(drop)], log,
+                 signal.SIGTERM)
 
     def listening() -> bool:
         first = log.read_text(errors="replace").split("\n", 1)
         return len(first) > 1 and json.loads(first[0]).get("state") == "listening"
 
     wait_until(proc, log, "the agent", listening)
-    return proc
 
 
-def start_server(tmp: Path, name: str, rig: list[str]) -> tuple[subprocess.Popen[bytes], int]:
+def start_server(tmp: Path, name: str, rig: list[str]) -> int:
     port, log = free_port(socket.SOCK_STREAM), tmp / f"{name}.log"
-    proc = spawn(["serve", "--port", str(port), "--data", str(tmp / name), *rig], log)
+    proc = spawn(["serve", "--port", str(port), "--data", str(tmp / name), *rig], log,
+                 signal.SIGINT)
 
     def healthy() -> bool:
         try:
@@ -104,7 +108,7 @@ def start_server(tmp: Path, name: str, rig: list[str]) -> tuple[subprocess.Popen
             return False
 
     wait_until(proc, log, f"the {name} server", healthy)
-    return proc, port
+    return port
 
 
 def stop(proc: subprocess.Popen[bytes], sig: int) -> None:
@@ -202,19 +206,15 @@ def main() -> int:
                         help="the agent's --drop: fraction of datagrams lost each way (0)")
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # SIGTERM too runs the finally
-    procs: list[tuple[subprocess.Popen[bytes], int]] = []
     began = time.perf_counter()
     try:
         with tempfile.TemporaryDirectory(prefix="quartercar-rig-bench-") as name:
             tmp = Path(name)
             try:
                 agent_port = free_port(socket.SOCK_DGRAM)
-                procs.append((start_agent(tmp, agent_port, args.drop), signal.SIGTERM))
-                net, net_port = start_server(tmp, "network",
-                                             ["--rig", f"udp://127.0.0.1:{agent_port}"])
-                procs.insert(0, (net, signal.SIGINT))  # servers stop first, then the agent
-                simulated, sim_port = start_server(tmp, "simulated", [])
-                procs.insert(0, (simulated, signal.SIGINT))
+                start_agent(tmp, agent_port, args.drop)
+                net_port = start_server(tmp, "network", ["--rig", f"udp://127.0.0.1:{agent_port}"])
+                sim_port = start_server(tmp, "simulated", [])
                 print(f"agent udp:{agent_port}, network server :{net_port}, simulated server "
                       f":{sim_port}; started in {time.perf_counter() - began:.1f} s", flush=True)
                 presets = {p["name"]: p["scenario"] for p in api(net_port, "/api/presets")}
@@ -232,7 +232,9 @@ def main() -> int:
                           f"{r['net']['loop']['lateness_p99_ms']:.3f} ms, simulated "
                           f"{r['sim']['loop']['lateness_p99_ms']:.3f} ms", flush=True)
             finally:
-                for proc, sig in procs:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C: still clean up
+                for proc, sig in reversed(CHILDREN):  # the servers first, then the agent
                     stop(proc, sig)
     except (BenchError, OSError, KeyError, ValueError) as exc:
         print(f"rig_benchmark: error: {exc}", file=sys.stderr)

@@ -127,6 +127,12 @@ class RigLink:
     def close(self) -> None:
         self._sock.close()
 
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """Where the agent's samples must go (the socket's own address)."""
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
     # -- sending --------------------------------------------------------------------------
 
     def send(self, duty: float, enable: bool, estop: bool = False,

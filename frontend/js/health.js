@@ -1,5 +1,6 @@
 // Loop and stream health, small, in the top bar: the control loop's rate, how late its ticks
-// started (p99 and max), overruns, and the frames the server dropped for slow clients, from
+// started (p99 and max), overruns, on a network rig the link (round trip p99, ticks without a
+// fresh sample, commands never answered), and the frames the server dropped for slow clients, from
 // the stream's stats messages (and GET /api/stats once at load). Samples this page missed
 // (a gap in the frame indices) are counted by the stream and shown beside them.
 
@@ -39,16 +40,26 @@ export class Health {
       parts.push(`loop ${fmt(loop.rate_hz)} Hz`);
       parts.push(`late p99 ${ms(loop.lateness_p99_ms)}, max ${ms(loop.lateness_max_ms)}`);
       parts.push(`overruns ${loop.overruns}`);
+      if (loop.link) {
+        parts.push(`rig rtt p99 ${ms(loop.link.rtt_p99_ms)}, stale ${loop.link.stale_ticks}, lost ${loop.link.lost}`);
+      }
     }
     parts.push(`dropped frames ${dropped}`);
     if (this.lost > 0) parts.push(`missed here ${this.lost} samples`);
     this.node.textContent = parts.join(" · ");
-    const warn = (loop?.overruns ?? 0) > 0 || dropped > 0 || this.lost > 0;
+    const link = loop?.link;
+    const warn = (loop?.overruns ?? 0) > 0 || dropped > 0 || this.lost > 0
+      || (link ? link.stale_ticks > 0 || link.garbage > 0 : false);
     this.node.classList.toggle("warn", warn);
     const detail = loop ? [
       `pace ${loop.pace ?? "–"}, ticks ${loop.ticks}, achieved ${fmt(loop.achieved_hz, 6)} Hz`,
       `lateness p50 ${ms(loop.lateness_p50_ms)}, p99 ${ms(loop.lateness_p99_ms)}, max ${ms(loop.lateness_max_ms)}`,
       `real-time priority: ${loop.realtime_priority ?? "–"}`,
+      ...(link ? [
+        `network rig: ${link.commands_sent} commands, ${link.samples_received} samples, ${link.lost} never answered`,
+        `  ${link.stale_ticks} ticks without a fresh sample, ${link.samples_old} late or duplicated, ${link.garbage} garbage`,
+        `  round trip p50 ${ms(link.rtt_p50_ms)}, p99 ${ms(link.rtt_p99_ms)}, max ${ms(link.rtt_max_ms)}`,
+      ] : []),
       ...clients.map((c) => `stream client ${c.id}: ${c.frames_sent} frames sent, ${c.frames_dropped} dropped`),
     ] : [];
     this.node.title = ["control loop and stream health (GET /api/stats)", ...detail].join("\n");

@@ -7,19 +7,26 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sim.errors import ParameterError
 from sim.estimator import (
     MEASUREMENT_NAMES,
+    PACK_COLUMNS,
+    Q_ROAD_DEFAULT_M2_PER_S,
     SteadyStateKalman,
     design_estimator,
+    estimate,
     measurement_covariance,
+    pack,
     update,
 )
 from sim.linear import STATE_NAMES, design_model
 from sim.params import Mechanics, RigConfig, Sensors
+from sim.presets import preset
 from sim.scenario import scenario_from_mapping
-from sim.simulator import Simulator
+from sim.simulator import Simulator, simulate
 
 RIG = RigConfig()
 PERIOD_S = 1e-3
@@ -202,3 +209,182 @@ def test_arrays_are_read_only() -> None:
 def test_refuses_bad_arguments(period: float, q: float, field: str) -> None:
     with pytest.raises(ParameterError, match=field):
         design_estimator(RIG.mechanics, RIG.sensors, period, q)
+
+
+# -- the compiled filter, and controllers acting on the estimate ------------------------------
+
+
+def reference_filter(packed: np.ndarray) -> SteadyStateKalman:
+    """The numpy filter with the matrices of a packed one (Qd, R, P are not used by update)."""
+    unused = np.zeros((4, 4))
+    return SteadyStateKalman(Ad=packed[:, 0:4], Bd=packed[:, 4], C=packed[:, 5:9],
+                             D=packed[:, 9], K=packed[:, 10:14], Qd=unused, R=unused,
+                             P=unused, period_s=PERIOD_S)
+
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), x=st.lists(finite, min_size=4, max_size=4), u=finite,
+       y=st.lists(finite, min_size=4, max_size=4))
+def test_compiled_estimate_is_the_numpy_update(seed: int, x: list[float], u: float,
+                                                y: list[float]) -> None:
+    # a random packed filter: every entry of [Ad | Bd | C | D | K] non-zero, so a column
+    # taken from the wrong place cannot hide behind a zero of the designed filter
+    packed = np.random.default_rng(seed).normal(size=(4, PACK_COLUMNS))
+    expected = update(reference_filter(packed), np.array(x), u, np.array(y))
+    got = np.array(x)
+    estimate(packed, got, u, y[0], y[1], y[2], y[3])
+    # the size of the terms summed, for a rounding bound that cancellation cannot defeat
+    a = np.abs(packed)
+    pred = a[:, 0:4] @ np.abs(x) + a[:, 4] * abs(u)
+    size = pred + a[:, 10:14] @ (np.abs(y) + a[:, 5:9] @ pred + a[:, 9] * abs(u))
+    assert np.all(np.abs(got - expected) <= 1e-12 * size), (got, expected)
+
+
+def test_pack_layout() -> None:
+    est = design_estimator(RIG.mechanics, RIG.sensors, PERIOD_S, Q_ROAD)
+    packed = pack(est)
+    assert packed.shape == (4, PACK_COLUMNS) == (4, 14)
+    for name, block in (("Ad", packed[:, 0:4]), ("Bd", packed[:, 4]), ("C", packed[:, 5:9]),
+                        ("D", packed[:, 9]), ("K", packed[:, 10:14])):
+        np.testing.assert_array_equal(block, getattr(est, name), err_msg=name)
+
+
+def estimated_preset(name: str, **changes: Any) -> dict[str, Any]:
+    values = preset(name)
+    values["controller"]["state"] = "estimated"
+    values.update(changes)
+    return values
+
+
+@pytest.mark.parametrize("values", [
+    estimated_preset("bump-lqr"),
+    # the coil's test without its load-cell filter: f_meas is then the raw force, the u
+    # the tick's filter takes (with filter_hz the trace holds only the filtered one)
+    estimated_preset("bump-lqr-actuator", actuator={"kind": "voice_coil"}),
+    estimated_preset("bump-lqr", controller={"kind": "skyhook", "c_sky_Nspm": 300.0,
+                                      "state": "estimated"}),
+], ids=["lqr-ideal", "lqr-coil-unfiltered", "skyhook-ideal"])
+def test_the_tick_runs_the_filter_on_the_measured_channels(values: dict[str, Any]) -> None:
+    scenario = scenario_from_mapping(values)
+    assert scenario.actuator.filter_hz is None  # f_meas is the load cell unfiltered
+    sim = Simulator(scenario, RIG)
+    assert sim.estimated
+    trace = sim.run()
+    est = design_estimator(RIG.mechanics, RIG.sensors, scenario.period_s,
+                           Q_ROAD_DEFAULT_M2_PER_S)
+    y = np.column_stack([trace.column(name) for name in MEASUREMENT_NAMES])
+    u = trace.column("f_meas")  # the force that acted until t_k, as the load cell saw it
+    x_hat = np.zeros(4)
+    estimates = np.empty((len(u), 4))
+    for k in range(len(u)):
+        x_hat = update(est, x_hat, float(u[k]), y[k])
+        estimates[k] = x_hat
+    scale = np.abs(estimates).max(axis=0)
+    assert np.all(np.abs(sim.estimate - estimates[-1]) <= 1e-12 * scale)
+    if scenario.controller.kind == "lqr":
+        f_cmd = -estimates @ sim.gain
+    else:
+        f_cmd = -scenario.controller.c_sky_Nspm * estimates[:, 1]
+    # measured: 3.6e-15 N of a 7.7 N peak (LQR, ideal)
+    assert np.abs(f_cmd).max() > 2.0
+    np.testing.assert_allclose(trace.column("f_cmd"), f_cmd, rtol=0,
+                               atol=1e-12 * np.abs(f_cmd).max())
+
+
+def test_the_true_state_leaves_the_estimate_alone() -> None:
+    sim = Simulator(scenario_from_mapping(preset("bump-lqr")), RIG)
+    assert not sim.estimated
+    sim.run()
+    np.testing.assert_array_equal(sim.estimate, np.zeros(4))
+
+
+@pytest.mark.parametrize("name", ["bump-lqr", "bump-lqr-actuator"])
+def test_lqr_on_the_estimate_rides_as_on_the_true_state(name: str) -> None:
+    metrics = {}
+    for state in ("true", "estimated"):
+        values = preset(name)
+        values["controller"]["state"] = state
+        _, metrics[state] = simulate(scenario_from_mapping(values), RIG)
+    true, est = metrics["true"], metrics["estimated"]
+    # measured: bump-lqr 0.009229 vs 0.009170 m, 0.5973 vs 0.6041 m/s²;
+    # bump-lqr-actuator 0.008753 vs 0.008709 m, 0.6614 vs 0.6737 m/s²
+    assert est["peak_zsusp"] == pytest.approx(true["peak_zsusp"], rel=0.05)
+    assert est["rms_acc_s"] == pytest.approx(true["rms_acc_s"], rel=0.10)
+    assert est["rms_acc_s"] != true["rms_acc_s"]  # the two runs do differ
+
+
+@pytest.mark.parametrize("plant", [
+    "linear",
+    pytest.param("nonlinear", marks=pytest.mark.xfail(strict=True, reason=(
+        "the linear design model's damper (25 N·s/m) misreads the nonlinear damper's "
+        "Coulomb term (slope 550 N·s/m at v = 0) in the accelerations: vs error 0.68-0.69 "
+        "of vs RMS over 0.5-1 s, and a -8.4 mm/s bias for seconds after the bump"))),
+])
+def test_the_tick_estimate_follows_the_sprung_velocity_on_a_bump(plant: str) -> None:
+    sim = Simulator(scenario_from_mapping(estimated_preset("bump-lqr", plant=plant)), RIG)
+    rows, estimates = [], []
+    while not sim.done:
+        rows.append(sim.step())
+        estimates.append(sim.estimate)
+    t, vs = np.array(rows)[:, 0], np.array(rows)[:, 4]
+    vs_hat = np.array(estimates)[:, 1]
+    window = (t >= 0.5) & (t < 1.0)  # the bump and one body period after it
+    rel = float(np.sqrt(np.mean((vs_hat - vs)[window] ** 2) / np.mean(vs[window] ** 2)))
+    # Measured, seeds 0-7: linear plant 0.17-0.23 (0.5-1 s; the whole 3 s run 0.19-0.50:
+    # at rest afterwards the common velocity, seen only through zt, wanders); nonlinear
+    # 0.68-0.69. x̂ ≡ 0 would give 1.
+    assert rel < 0.3, rel
+
+
+# -- the "state" option of the controllers -----------------------------------------------------
+
+
+@pytest.mark.parametrize("controller", [
+    {"kind": "lqr"}, {"kind": "lqr", "weights": "ride-heavy"},
+    {"kind": "lqr", "K": [400.0, 70.0, -170.0, -2.0]}, {"kind": "lqr", "q_rattle": 1e3},
+    {"kind": "skyhook"}, {"kind": "skyhook", "c_sky_Nspm": 200.0},
+])
+@pytest.mark.parametrize("state", [None, "true", "estimated"])
+def test_state_is_an_option_of_lqr_and_skyhook(controller: dict[str, Any],
+                                                state: str | None) -> None:
+    values = {"controller": dict(controller) if state is None else {**controller,
+                                                                      "state": state}}
+    s = scenario_from_mapping(values)
+    assert s.controller.state == state
+    # left out: the true state in simulation, the estimate on a rig
+    assert s.controller.estimated() == (state == "estimated")
+    assert s.controller.estimated(default=True) == (state != "true")
+    assert Simulator(s, RIG).estimated == (state == "estimated")
+    mapping = s.to_mapping()
+    assert mapping["controller"].get("state") == state
+    assert ("state" in mapping["controller"]) == (state is not None)
+    assert scenario_from_mapping(mapping) == s
+
+
+@pytest.mark.parametrize("controller", [
+    {"kind": "passive"},
+    {"kind": "force_pid", "reference": {"kind": "sine", "amplitude_N": 5.0,
+                                        "frequency_hz": 1.0}},
+    {"kind": "position_pid", "reference": {"kind": "sine", "amplitude_m": 0.001,
+                                           "frequency_hz": 1.0}},
+    {"kind": "open_loop", "voltage": {"kind": "sine", "amplitude_V": 1.0,
+                                      "frequency_hz": 1.0}},
+])
+def test_state_is_refused_for_other_controllers(controller: dict[str, Any]) -> None:
+    values = {"controller": {**controller, "state": "estimated"},
+              "actuator": {"kind": "voice_coil"}}
+    with pytest.raises(ParameterError, match="is not a known field") as err:
+        scenario_from_mapping(values)
+    assert err.value.field == "controller.state"
+
+
+@pytest.mark.parametrize("kind", ["lqr", "skyhook"])
+@pytest.mark.parametrize("bad", ["estimate", "True", "", True, 1, None])
+def test_a_bad_state_names_the_field(kind: str, bad: object) -> None:
+    with pytest.raises(ParameterError) as err:
+        scenario_from_mapping({"controller": {"kind": kind, "state": bad}})
+    assert err.value.field == "controller.state"
+    assert "true, estimated" in str(err.value)

@@ -113,9 +113,8 @@ def test_accepts_what_a_rig_can_run(controller: dict[str, Any]) -> None:
 # -- a closed loop with the virtual rig --------------------------------------------------------
 
 
-@pytest.mark.parametrize(("name", "bound"), [("bump-passive", 0.05),
-                                             ("bump-lqr-actuator", 0.05)])
-def test_closed_loop_follows_the_simulator(name: str, bound: float) -> None:
+@pytest.mark.parametrize("name", ["bump-passive", "bump-lqr-actuator"])
+def test_closed_loop_follows_the_simulator(name: str) -> None:
     loop, rows = closed_loop(name)
     s = loop.scenario
     trace = in_process(name)
@@ -130,10 +129,10 @@ def test_closed_loop_follows_the_simulator(name: str, bound: float) -> None:
     # (the sample answering command k is used at tick k + 1) and sees sensor noise.
     # Measured: 0.90 % (passive), 1.21 % (LQR) of peak.
     err = np.abs(rows[:, COL["zsusp"]] - z).max() / peak
-    assert err < bound, err
+    assert err < 0.05, err
     # the rig's own truth is closer still: measured 0.16 %, 0.94 %
     err_true = np.abs(rows[:, COL["zsusp_true"]] - z).max() / peak
-    assert err_true < bound, err_true
+    assert err_true < 0.05, err_true
     # the road reached the rig: zt follows the simulator's too (tire deflection peak ~mm)
     zt = trace.column("zt")
     assert np.abs(rows[:, COL["zt"]] - zt).max() < 0.05 * np.abs(zt).max()

@@ -149,7 +149,8 @@ def test_flat_road_and_open_driver_never_add_energy() -> None:
 def test_same_seed_same_counts_other_seed_other_noise() -> None:
     def readings(seed: int) -> tuple[np.ndarray, list[tuple[float, ...]]]:
         rig = VirtualRig(RIG, seed=seed)
-        counts, states = [], []
+        counts: list[np.ndarray] = []
+        states: list[tuple[float, ...]] = []
         for k in range(200):
             rig.drive(6.0 * math.sin(2 * math.pi * 5 * k * 1e-3), True)
             rig.advance(1e-3, 0.002 * math.sin(2 * math.pi * 2 * k * 1e-3))
