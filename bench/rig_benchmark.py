@@ -205,6 +205,8 @@ def main() -> int:
     parser.add_argument("--drop", type=float, default=0.0,
                         help="the agent's --drop: fraction of datagrams lost each way (0)")
     args = parser.parse_args()
+    if args.repeats < 1 or args.duration <= 0:
+        parser.error("--repeats must be >= 1 and --duration > 0")
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # SIGTERM too runs the finally
     began = time.perf_counter()
     try:

@@ -42,13 +42,30 @@ The ZOH here is the augmented-matrix expm of sim.gate, which keeps its own as th
 coil-aware sim.gate._plant; there is no public helper to share yet.
 
 Compiled: `pack` lays the filter out as one (4, 14) array [Ad | Bd | C | D | K] and
-`estimate` is the update of `update` for the compiled ticks (sim.kernel, sim.rigtick), with u
+`estimate` is the update of `update` for the compiled ticks (sim.kernel, sim.rigloop), with u
 the load cell's unfiltered force at t_k (the force that acted until t_k, as the accelerometers
 see it; on a rig nothing better is known).
+
+Nonlinear prediction (`estimate_nonlinear`, reference `update_nonlinear`): the gain K above,
+but the prediction and the predicted measurement from the nonlinear rig (sim.plant, SPEC
+1.3) with the road at rest:
+
+    x̂⁻_k = RK4 of ẋ = f(x, u_(k−1), żr = 0) over T,    ŷ_k = [x̂⁻1, x̂⁻3, f2(x̂⁻, u), f4(x̂⁻, u)]
+    x̂_k  = x̂⁻_k + K·(y_k − ŷ_k)
+
+(one RK4 step per NONLINEAR_STEP_S or less). Why: the linear model's damper is its viscous
+25 N·s/m, but the rig's damper Cd·tanh(ad·v/2) + cd·v has a slope of 550 N·s/m at v = 0, so
+near rest the linear filter reads the Coulomb force in the accelerations as a velocity.
+Measured on the bump with LQR on the estimate (10 s, a recomputation over the recorded
+trace): the linear filter's vs error over 0.5-1 s is 0.69 of the RMS of vs and it keeps a
+−6 mm/s bias at rest, which the LQR turns into a held force; the nonlinear prediction gives
+0.26 and no bias. The tests check the linear filter on the linear plant and this one on the
+nonlinear plant.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +75,7 @@ from sim import validate
 from sim.jit import kernel
 from sim.linear import FloatArray, design_model
 from sim.params import Mechanics, Sensors
+from sim.plant import PLANT_NONLINEAR, mechanics_rate
 
 MEASUREMENT_NAMES: tuple[str, str, str, str] = ("zsusp_meas", "zt_meas", "acc_s_meas",
                                                 "acc_u_meas")
@@ -71,6 +89,9 @@ PERIOD_MAX_S = 1.0
 # Columns of the packed filter (pack): Ad 0-3, Bd 4, C 5-8, D 9, K 10-13.
 PACK_AD, PACK_BD, PACK_C, PACK_D, PACK_K = 0, 4, 5, 9, 10
 PACK_COLUMNS = 14
+NONLINEAR_STEP_S = 1e-3
+"""Longest RK4 step of the nonlinear prediction [s] (the rig's fastest mode, wheel hop at
+88 rad/s, and the damper's 550 N·s/m slope are well inside RK4's stability at 1 ms)."""
 
 
 def _readonly(a: FloatArray) -> FloatArray:
@@ -214,3 +235,73 @@ def predict(packed: np.ndarray, x_hat: np.ndarray, u: float) -> None:
     x0, x1, x2, x3 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
     for i in range(4):
         x_hat[i] = _dot4(packed, i, PACK_AD, x0, x1, x2, x3) + packed[i, PACK_BD] * u
+
+
+def update_nonlinear(est: SteadyStateKalman, x_hat: FloatArray, u: float, y: FloatArray,
+                     mech: np.ndarray) -> FloatArray:
+    """One step with the nonlinear prediction (module doc), written out plainly: the
+    reference for `estimate_nonlinear`. mech: sim.plant.mechanics_vector of the rig."""
+    lin = np.zeros((1, 1))
+
+    def rate(x: FloatArray) -> FloatArray:
+        return np.array(mechanics_rate(x[0], x[1], x[2], x[3], 0.0, u, PLANT_NONLINEAR, mech,
+                                       lin))
+
+    steps = max(1, math.ceil(est.period_s / NONLINEAR_STEP_S - 1e-9))
+    h = est.period_s / steps
+    x = np.array(x_hat, dtype=float)
+    for _ in range(steps):
+        k1 = rate(x)
+        k2 = rate(x + 0.5 * h * k1)
+        k3 = rate(x + 0.5 * h * k2)
+        k4 = rate(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    d = rate(x)
+    predicted = np.array([x[0], x[2], d[1], d[3]])
+    return np.asarray(x + est.K @ (np.asarray(y, dtype=float) - predicted))
+
+
+@kernel
+def _nonlinear_predict(x_hat: np.ndarray, u: float, period: float,
+                       mech: np.ndarray) -> tuple[float, float, float, float]:
+    """x̂⁻ = RK4 of the nonlinear rig over period [s], force u [N], road at rest."""
+    lin = np.zeros((1, 1))  # unused by the nonlinear plant
+    x0, x1, x2, x3 = x_hat[0], x_hat[1], x_hat[2], x_hat[3]
+    steps = max(1, math.ceil(period / NONLINEAR_STEP_S - 1e-9))
+    h = period / steps
+    for _ in range(steps):
+        k1 = mechanics_rate(x0, x1, x2, x3, 0.0, u, PLANT_NONLINEAR, mech, lin)
+        k2 = mechanics_rate(x0 + 0.5 * h * k1[0], x1 + 0.5 * h * k1[1], x2 + 0.5 * h * k1[2],
+                            x3 + 0.5 * h * k1[3], 0.0, u, PLANT_NONLINEAR, mech, lin)
+        k3 = mechanics_rate(x0 + 0.5 * h * k2[0], x1 + 0.5 * h * k2[1], x2 + 0.5 * h * k2[2],
+                            x3 + 0.5 * h * k2[3], 0.0, u, PLANT_NONLINEAR, mech, lin)
+        k4 = mechanics_rate(x0 + h * k3[0], x1 + h * k3[1], x2 + h * k3[2], x3 + h * k3[3],
+                            0.0, u, PLANT_NONLINEAR, mech, lin)
+        x0 += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        x1 += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        x2 += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        x3 += h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    return x0, x1, x2, x3
+
+
+@kernel
+def estimate_nonlinear(packed: np.ndarray, x_hat: np.ndarray, u: float, y0: float, y1: float,
+                       y2: float, y3: float, period: float, mech: np.ndarray) -> None:
+    """x̂ ← x̂⁻ + K·(y − ŷ) with the nonlinear prediction (module doc), in place."""
+    p0, p1, p2, p3 = _nonlinear_predict(x_hat, u, period, mech)
+    d = mechanics_rate(p0, p1, p2, p3, 0.0, u, PLANT_NONLINEAR, mech, np.zeros((1, 1)))
+    r0 = y0 - p0
+    r1 = y1 - p2
+    r2 = y2 - d[1]
+    r3 = y3 - d[3]
+    x_hat[0] = p0 + _dot4(packed, 0, PACK_K, r0, r1, r2, r3)
+    x_hat[1] = p1 + _dot4(packed, 1, PACK_K, r0, r1, r2, r3)
+    x_hat[2] = p2 + _dot4(packed, 2, PACK_K, r0, r1, r2, r3)
+    x_hat[3] = p3 + _dot4(packed, 3, PACK_K, r0, r1, r2, r3)
+
+
+@kernel
+def predict_nonlinear(x_hat: np.ndarray, u: float, period: float, mech: np.ndarray) -> None:
+    """x̂ ← x̂⁻ of the nonlinear prediction: a tick without a fresh measurement."""
+    p0, p1, p2, p3 = _nonlinear_predict(x_hat, u, period, mech)
+    x_hat[0], x_hat[1], x_hat[2], x_hat[3] = p0, p1, p2, p3

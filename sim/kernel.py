@@ -10,7 +10,8 @@ One tick k, at t_k = k·T (T the control period):
  2. the outer controller gives the force demand f_cmd (LQR: −K·x, skyhook: −c_sky·żs, a
     force reference) or, for position PID and open loop, the coil voltage; LQR and skyhook
     act on the true state x or (CTRL_ESTIMATED) on the steady-state Kalman estimate x̂ from
-    the measured channels (sim.estimator);
+    the measured channels (sim.estimator; the prediction from the plant's own model, the
+    linear one or the nonlinear one);
  3. the actuator: ideal applies f_cmd exactly (optionally clipped) over [t_k, t_(k+1)); the
     voice coil closes the force PID on the measured force and drives duty·V_supply;
  4. limits and e-stop: past a limit the actuator goes to zero at once and the run trips; an
@@ -26,7 +27,7 @@ import math
 
 import numpy as np
 
-from sim.estimator import estimate
+from sim.estimator import estimate, estimate_nonlinear
 from sim.jit import kernel
 from sim.pid import pid_update
 from sim.plant import (
@@ -229,7 +230,11 @@ def advance(
 
         # 2. outer controller, on the true state or on the Kalman estimate from the sensors
         if ctrl[CTRL_ESTIMATED] != 0.0:
-            estimate(estimator, x_hat, f_raw, zsusp_meas, zt_meas, acc_s_meas, acc_u_meas)
+            if plant == PLANT_LINEAR:
+                estimate(estimator, x_hat, f_raw, zsusp_meas, zt_meas, acc_s_meas, acc_u_meas)
+            else:
+                estimate_nonlinear(estimator, x_hat, f_raw, zsusp_meas, zt_meas, acc_s_meas,
+                                   acc_u_meas, period, mech)
             f_cmd, ref = outer_control(ctrl_kind, ctrl, x_hat[0], x_hat[1], x_hat[2],
                                        x_hat[3], t, ref_kind, ref_par, ref_table)
         else:

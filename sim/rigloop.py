@@ -7,8 +7,9 @@ no fresh sample came (the last one is held and the row is marked stale) and:
 
  1. low-passes the load cell as the simulator does (sim.sensors.lowpass, actuator.filter_hz);
  2. updates the steady-state Kalman filter (sim.estimator) with u = the unfiltered force:
-    x̂ = [zsusp, żs, zt, żu] (a stale tick only predicts: a held sample is no news). LQR
-    and skyhook act on x̂ (a rig has no "true" state);
+    x̂ = [zsusp, żs, zt, żu], predicting with the nonlinear rig model (with "plant": "linear"
+    the linear one); a stale tick only predicts: a held sample is no news. LQR and skyhook
+    act on x̂ (a rig has no "true" state);
  3. computes the outer controller and the coil's duty with the very functions of the
     simulated tick (sim.kernel.outer_control, coil_duty): force PID on the measured force,
     position PID on the measured deflection, open-loop voltage;
@@ -38,7 +39,7 @@ from sim import kernel as k
 from sim.calibration import Calibration
 from sim.controlloop import ControlLoop
 from sim.errors import ParameterError
-from sim.estimator import estimate, predict
+from sim.estimator import estimate, estimate_nonlinear, predict, predict_nonlinear
 from sim.jit import kernel
 from sim.params import RigConfig
 from sim.plant import KT, STATIC_TIRE, mechanics_vector, tire_force
@@ -62,16 +63,20 @@ def measured_tick(
     ref_table: np.ndarray, force_gains: np.ndarray, force_pid: np.ndarray,
     position_gains: np.ndarray, position_pid: np.ndarray, filt_coef: np.ndarray,
     filt_state: np.ndarray, estimator: np.ndarray, x_hat: np.ndarray, mem: np.ndarray,
-    y: np.ndarray, fresh: bool, row: np.ndarray,
+    y: np.ndarray, fresh: bool, nonlinear: bool, row: np.ndarray,
 ) -> int:
     """One tick on measurements y (module docstring); STATUS_OK or STATUS_TRIPPED."""
     t = tick * period
     zr = signal_at(road_kind, road_par, road_table, t)[0]
     f_raw, zsusp, zt, acc_s, acc_u = y[0], y[1], y[2], y[3], y[4]
     f_meas = lowpass(f_raw, filt_coef, filt_state)
-    if fresh:
+    if fresh and nonlinear:
+        estimate_nonlinear(estimator, x_hat, f_raw, zsusp, zt, acc_s, acc_u, period, mech)
+    elif fresh:
         estimate(estimator, x_hat, f_raw, zsusp, zt, acc_s, acc_u)
-    else:  # a held sample is no news: predict only
+    elif nonlinear:  # a held sample is no news: predict only
+        predict_nonlinear(x_hat, f_raw, period, mech)
+    else:
         predict(estimator, x_hat, f_raw)
     f_cmd, ref = k.outer_control(ctrl_kind, ctrl, x_hat[0], x_hat[1], x_hat[2], x_hat[3], t,
                                  ref_kind, ref_par, ref_table)
@@ -139,6 +144,7 @@ class MeasuredLoop(ControlLoop):
         road = scenario.road.compile()
         self._road = (road.kind_code, road.par, road.table)
         self._held = np.zeros(5)
+        self._nonlinear = scenario.plant != "linear"  # the filter's prediction model
         self.duty = 0.0
         self.driver_enabled = False
         self.stale_ticks = 0
@@ -169,7 +175,8 @@ class MeasuredLoop(ControlLoop):
             self.tick, self.period, self._vsup, self._mech, self._lim, *self._road,
             self._ctrl_kind, self._ctrl, *self._ref, self._force_gains, self._force_pid,
             self._position_gains, self._position_pid, self._filt_coef, self._filt_state,
-            self._estimator, self._x_hat, self._mem, self._held, not stale, row)
+            self._estimator, self._x_hat, self._mem, self._held, not stale, self._nonlinear,
+            row)
         row[_STALE] = 1.0 if stale else 0.0
         row[_STALE + 1:] = truth if truth is not None else math.nan
         self.duty = float(row[15])

@@ -21,9 +21,11 @@ from sim.estimator import (
     measurement_covariance,
     pack,
     update,
+    update_nonlinear,
 )
 from sim.linear import STATE_NAMES, design_model
 from sim.params import Mechanics, RigConfig, Sensors
+from sim.plant import mechanics_vector
 from sim.presets import preset
 from sim.scenario import scenario_from_mapping
 from sim.simulator import Simulator, simulate
@@ -266,7 +268,8 @@ def estimated_preset(name: str, **changes: Any) -> dict[str, Any]:
     estimated_preset("bump-lqr-actuator", actuator={"kind": "voice_coil"}),
     estimated_preset("bump-lqr", controller={"kind": "skyhook", "c_sky_Nspm": 300.0,
                                       "state": "estimated"}),
-], ids=["lqr-ideal", "lqr-coil-unfiltered", "skyhook-ideal"])
+    estimated_preset("bump-lqr", plant="linear"),
+], ids=["lqr-ideal", "lqr-coil-unfiltered", "skyhook-ideal", "lqr-linear-plant"])
 def test_the_tick_runs_the_filter_on_the_measured_channels(values: dict[str, Any]) -> None:
     scenario = scenario_from_mapping(values)
     assert scenario.actuator.filter_hz is None  # f_meas is the load cell unfiltered
@@ -279,11 +282,13 @@ def test_the_tick_runs_the_filter_on_the_measured_channels(values: dict[str, Any
     u = trace.column("f_meas")  # the force that acted until t_k, as the load cell saw it
     x_hat = np.zeros(4)
     estimates = np.empty((len(u), 4))
-    for k in range(len(u)):
-        x_hat = update(est, x_hat, float(u[k]), y[k])
+    mech = mechanics_vector(RIG.mechanics)
+    for k in range(len(u)):  # the plant's own model predicts: nonlinear or linear
+        x_hat = (update(est, x_hat, float(u[k]), y[k]) if scenario.plant == "linear" else
+                 update_nonlinear(est, x_hat, float(u[k]), y[k], mech))
         estimates[k] = x_hat
     scale = np.abs(estimates).max(axis=0)
-    assert np.all(np.abs(sim.estimate - estimates[-1]) <= 1e-12 * scale)
+    assert np.all(np.abs(sim.estimate - estimates[-1]) <= 1e-11 * scale)
     if scenario.controller.kind == "lqr":
         f_cmd = -estimates @ sim.gain
     else:
@@ -291,7 +296,7 @@ def test_the_tick_runs_the_filter_on_the_measured_channels(values: dict[str, Any
     # measured: 3.6e-15 N of a 7.7 N peak (LQR, ideal)
     assert np.abs(f_cmd).max() > 2.0
     np.testing.assert_allclose(trace.column("f_cmd"), f_cmd, rtol=0,
-                               atol=1e-12 * np.abs(f_cmd).max())
+                               atol=1e-11 * np.abs(f_cmd).max())
 
 
 def test_the_true_state_leaves_the_estimate_alone() -> None:
@@ -316,14 +321,9 @@ def test_lqr_on_the_estimate_rides_as_on_the_true_state(name: str) -> None:
     assert est["rms_acc_s"] != true["rms_acc_s"]  # the two runs do differ
 
 
-@pytest.mark.parametrize("plant", [
-    "linear",
-    pytest.param("nonlinear", marks=pytest.mark.xfail(strict=True, reason=(
-        "the linear design model's damper (25 N·s/m) misreads the nonlinear damper's "
-        "Coulomb term (slope 550 N·s/m at v = 0) in the accelerations: vs error 0.68-0.69 "
-        "of vs RMS over 0.5-1 s, and a -8.4 mm/s bias for seconds after the bump"))),
-])
-def test_the_tick_estimate_follows_the_sprung_velocity_on_a_bump(plant: str) -> None:
+@pytest.mark.parametrize(("plant", "bound"), [("linear", 0.3), ("nonlinear", 0.4)])
+def test_the_tick_estimate_follows_the_sprung_velocity_on_a_bump(plant: str,
+                                                                 bound: float) -> None:
     sim = Simulator(scenario_from_mapping(estimated_preset("bump-lqr", plant=plant)), RIG)
     rows, estimates = [], []
     while not sim.done:
@@ -333,10 +333,11 @@ def test_the_tick_estimate_follows_the_sprung_velocity_on_a_bump(plant: str) -> 
     vs_hat = np.array(estimates)[:, 1]
     window = (t >= 0.5) & (t < 1.0)  # the bump and one body period after it
     rel = float(np.sqrt(np.mean((vs_hat - vs)[window] ** 2) / np.mean(vs[window] ** 2)))
-    # Measured, seeds 0-7: linear plant 0.17-0.23 (0.5-1 s; the whole 3 s run 0.19-0.50:
-    # at rest afterwards the common velocity, seen only through zt, wanders); nonlinear
-    # 0.68-0.69. x̂ ≡ 0 would give 1.
-    assert rel < 0.3, rel
+    # Measured, seeds 0-3: linear plant 0.17-0.23 (the linear filter); nonlinear plant
+    # 0.31-0.33 with the nonlinear prediction (0.68-0.69 when the linear model predicted:
+    # its 25 N·s/m damper misreads the Coulomb damper's 550 N·s/m slope near rest).
+    # x̂ ≡ 0 would give 1.
+    assert rel < bound, rel
 
 
 # -- the "state" option of the controllers -----------------------------------------------------

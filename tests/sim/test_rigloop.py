@@ -13,8 +13,9 @@ import pytest
 from scipy import signal
 
 from sim.errors import ParameterError
-from sim.estimator import Q_ROAD_DEFAULT_M2_PER_S, design_estimator, update
+from sim.estimator import Q_ROAD_DEFAULT_M2_PER_S, design_estimator, update_nonlinear
 from sim.params import RigConfig
+from sim.plant import mechanics_vector
 from sim.presets import preset
 from sim.rigloop import RIG_COLUMNS, RIG_EXTRA_COLUMNS, MeasuredLoop, check_rig_scenario
 from sim.scenario import Scenario, scenario_from_mapping
@@ -177,8 +178,9 @@ def test_velocities_are_the_kalman_estimate_and_lqr_acts_on_it() -> None:
     y = rows[:, [COL["zsusp"], COL["zt"], COL["acc_s"], COL["acc_u"]]]
     x_hat = np.zeros(4)
     estimates = np.empty((len(rows), 4))
+    mech = mechanics_vector(RIG.mechanics)
     for k in range(len(rows)):  # u: the load cell's unfiltered force of the same tick
-        x_hat = update(est, x_hat, float(rows[k, COL["f_act"]]), y[k])
+        x_hat = update_nonlinear(est, x_hat, float(rows[k, COL["f_act"]]), y[k], mech)
         estimates[k] = x_hat
     scale = np.abs(estimates).max(axis=0)
     assert np.all(np.abs(rows[:, COL["vs"]] - estimates[:, 1]) <= 1e-9 * scale[1])
