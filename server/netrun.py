@@ -104,4 +104,4 @@ class NetworkRun(MeasuredLoop):
         """Driver off (e-stop if the run had one), socket closed; the link's counters."""
         self._send_off(estop=bool(self._mem_estop()) or self.status == "failed")
         self.link.close()
-        return self.link.counters.summary(self.stale_ticks)
+        return self.link.summary(self.stale_ticks)

@@ -65,12 +65,15 @@ class LinkCounters:
     answered: int = 0
     rtt: Lateness = field(default_factory=lambda: Lateness(1.0))
 
-    def summary(self, stale_ticks: int) -> dict[str, float | int]:
+    def summary(self, stale_ticks: int, in_flight: int = 0) -> dict[str, float | int]:
+        """The figures; ``in_flight`` commands are still waiting for their answer (the last
+        one, just sent), so they are not counted as lost."""
         ms = 1e3
         return {
             "commands_sent": self.commands_sent, "samples_received": self.samples_received,
             "samples_old": self.samples_old, "garbage": self.garbage,
-            "lost": max(0, self.commands_sent - self.answered), "stale_ticks": stale_ticks,
+            "lost": max(0, self.commands_sent - self.answered - in_flight),
+            "stale_ticks": stale_ticks,
             "rtt_p50_ms": self.rtt.quantile_s(0.5) * ms,
             "rtt_p99_ms": self.rtt.quantile_s(0.99) * ms, "rtt_max_ms": self.rtt.max_s * ms,
         }
@@ -126,6 +129,12 @@ class RigLink:
 
     def close(self) -> None:
         self._sock.close()
+
+    def summary(self, stale_ticks: int) -> dict[str, float | int]:
+        """The counters, with the last command (whose answer cannot have come yet) not lost."""
+        in_flight = int(self.counters.commands_sent > 0
+                        and bool(np.isfinite(self._sent_at[self._seq % SEND_RING])))
+        return self.counters.summary(stale_ticks, in_flight)
 
     @property
     def local_address(self) -> tuple[str, int]:

@@ -481,7 +481,7 @@ class LoopWorker:
 
 
 def _link_summary(run: NetworkRun) -> dict[str, Any]:
-    return dict(run.link.counters.summary(run.stale_ticks))
+    return dict(run.link.summary(run.stale_ticks))
 
 
 def _answer(status: str, value: Any) -> Any:
