@@ -5,8 +5,8 @@ changes, e-stop, events), so the loop process drives it with the same code. One 
 
  1. the newest sample that came since tick k − 1 (the answer to command k − 1) is the
     measurement; none came: the last one is held and the tick is marked stale;
- 2. no valid sample for longer than the rig file's link.server_watchdog_ms: the run fails
-    ("rig watchdog", a trip event) and the agent is sent an e-stop;
+ 2. no valid sample for longer than the rig file's link.server_watchdog_ms after a command
+    was sent: the run fails ("rig watchdog", a trip event) and the agent is sent an e-stop;
  3. the agent's own flags: its watchdog tripped or a limit cut the actuator → the run fails
     with that reason; an e-stop on the rig's side → the run is e-stopped;
  4. MeasuredLoop computes the duty (same controllers as a simulated run) and the command
@@ -56,14 +56,16 @@ class NetworkRun(MeasuredLoop):
             return np.empty(0)
         got = self.link.receive()
         now = time.perf_counter()
-        if got is None:
-            silent = now - self.link.last_sample_s
-            if silent > self.watchdog_s:
-                self.fail(f"rig watchdog: no sample from the rig for {silent * 1e3:.0f} ms "
-                          f"(link.server_watchdog_ms = {self.watchdog_s * 1e3:g})")
-                self._send_off(estop=True)
-                return np.empty(0)
-        else:
+        waiting = self.link.waiting_since_s
+        if got is None and waiting is not None and now - waiting > self.watchdog_s:
+            # measured from the first command left without an answer: a server that was
+            # late itself (its ticks show as lateness) does not blame the rig
+            self.fail(f"rig watchdog: no sample from the rig for {(now - waiting) * 1e3:.0f} "
+                      f"ms after a command (link.server_watchdog_ms = "
+                      f"{self.watchdog_s * 1e3:g})")
+            self._send_off(estop=True)
+            return np.empty(0)
+        if got is not None:
             flags = got.sample
             if flags.watchdog_tripped:
                 self.fail("the rig's own watchdog tripped: it got no command for "

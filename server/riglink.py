@@ -115,6 +115,9 @@ class RigLink:
         self._sent_at = np.full(SEND_RING, np.nan)
         self.hello: rp.Hello | None = None
         self.last_sample_s = time.perf_counter()
+        self.waiting_since_s: float | None = None
+        """When the oldest command still without any sample after it was sent
+        (time.perf_counter()); None when a sample came after every command."""
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         with contextlib.suppress(AttributeError, OSError):  # not Linux: stamped on reading
@@ -155,6 +158,8 @@ class RigLink:
                              road_m=None if road_m is None else min(max(road_m, -1.0), 1.0),
                              hello=hello)
         self._sent_at[self._seq % SEND_RING] = now
+        if self.waiting_since_s is None:
+            self.waiting_since_s = time.perf_counter()
         self.counters.commands_sent += 1
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
             self._sock.send(rp.encode(command))
@@ -204,6 +209,7 @@ class RigLink:
             c.rtt.add(max(0.0, arrived_ns * 1e-9 - float(sent)))
             self._sent_at[message.command_seq % SEND_RING] = np.nan
         self.last_sample_s = now
+        self.waiting_since_s = None
         counts = np.array([message.counts[i] for i in self._index], dtype=float)
         return Received(message, self.calibration.to_si(counts), now)
 

@@ -562,7 +562,10 @@ class _Loop:
                 warm = scenario_from_mapping({"road": FLAT_ROAD, "duration_s": 0.02,
                                               "actuator": {"kind": "voice_coil"},
                                               "controller": {"kind": "lqr"}})
-                MeasuredLoop(warm, self.rig).step_measured(np.zeros(5))
+                measured = MeasuredLoop(warm, self.rig)
+                measured.step_measured(np.zeros(5))
+                measured.step_measured(None)
+                measured.road_setpoint(0)
         except Exception as exc:
             self.reply(0, "error", f"the loop could not start: {type(exc).__name__}: {exc}")
             return
