@@ -310,7 +310,9 @@ class Link(_Validated):
     SECTION = "link"
 
     server_watchdog_ms: float = _p(
-        20.0, "ms", "the server fails a run when no sample arrives for this long", lo=2.0,
+        50.0, "ms", "the server fails a run when no sample arrives for this long after a "
+        "command (the development VM delays an agent's answer by up to ~10 ms at times)",
+        lo=2.0,
         hi=1000.0, source="estimate",
     )
     agent_watchdog_ms: float = _p(

@@ -93,30 +93,51 @@ def link_event(run: dict[str, Any]) -> dict[str, Any]:
     return event
 
 
+BUMP_WINDOW = (0.45, 0.75)
+"""The bump (0.5-0.515 s) and the strong part of the response after it [s]."""
+
+
 def test_a_bump_through_the_network_rig_matches_the_in_process_test(
         server: Server, agent: Agent) -> None:
-    scenario = bump()
-    run = wait_end(server, start(server, scenario))
-    assert run["status"] == "finished", run
-    got = trace(server, run["id"])
-    assert tuple(got) == RIG_COLUMNS
-    ticks = 3001
-    assert run["n_samples"] == ticks and len(got["t"]) == ticks  # every tick has its row
-    np.testing.assert_allclose(got["t"], np.arange(ticks) / 1000.0, atol=1e-12)
+    """Every run records every tick; an undisturbed one is within 5 % of the in-process run.
 
+    Disturbed: a tick without a fresh sample during the bump. On this shared VM an answer
+    is sometimes a few ms late (round trip max 1-9 ms); one stale tick while the wheel hits
+    the bump moved zsusp by up to 10 % of peak (measured, 1 run in 8). Such a run is real
+    behaviour of a late rig, not an error of the loop, so the test runs the bump up to three
+    times and compares the first run the machine left alone; all three disturbed fails.
+    """
+    scenario = bump()
     offline, _ = simulate(scenario_from_mapping(
         {**scenario, "controller": {**scenario["controller"], "state": "estimated"}}))
     reference = offline.column("zsusp")
     peak = np.max(np.abs(reference))
-    error = np.max(np.abs(got["zsusp"] - reference)) / peak
-    assert error < 0.05, f"zsusp differs by {error:.1%} of peak"
+    ticks = 3001
+    seen = []
+    for _ in range(3):
+        run = wait_end(server, start(server, scenario))
+        assert run["status"] == "finished", run
+        got = trace(server, run["id"])
+        assert tuple(got) == RIG_COLUMNS
+        assert run["n_samples"] == ticks and len(got["t"]) == ticks  # every tick has its row
+        np.testing.assert_allclose(got["t"], np.arange(ticks) / 1000.0, atol=1e-12)
+        link = link_event(run)
+        assert link["commands_sent"] >= ticks and link["garbage"] == 0
+        assert got["stale"].sum() == link["stale_ticks"]
+        error = np.max(np.abs(got["zsusp"] - reference)) / peak
+        in_bump = (got["t"] >= BUMP_WINDOW[0]) & (got["t"] < BUMP_WINDOW[1])
+        disturbed = int(got["stale"][in_bump].sum())
+        seen.append(f"{error:.1%} of peak, {disturbed} stale ticks in the bump")
+        if not disturbed:
+            break
+        time.sleep(3.0)  # the rig comes to rest before the next run
+    else:
+        raise AssertionError(f"the machine disturbed all three runs: {seen}")
+    assert error < 0.05, f"zsusp differs by {seen[-1]} (runs: {seen})"
     # what the CSV shows comes from the measurements; the virtual rig's truth is beside them
     assert np.array_equal(got["zsusp"], got["zsusp_meas"])
     assert np.max(np.abs(got["zsusp_true"] - got["zsusp"])) < 0.02 * peak
     assert np.all(np.isnan(got["i_coil"])) and np.all(np.isfinite(got["i_coil_true"]))
-    link = link_event(run)
-    assert link["commands_sent"] >= ticks and link["garbage"] == 0
-    assert got["stale"].sum() == link["stale_ticks"]
     stats = server.get("/api/stats").json()["loop"]
     assert stats["link"]["commands_sent"] >= ticks
 
