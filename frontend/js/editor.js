@@ -185,21 +185,25 @@ export class ScenarioEditor {
     if (kind === "lqr") {
       const mode = Array.isArray(c.K) ? "K" : ["q_rattle", "q_tire", "r_force"].some((k) => k in c) ? "custom" : "named";
       const modeSelect = this.plainSelect("sc-lqr-mode", "LQR design", [["named", "a named weight set"], ["custom", "weights q_rattle, q_tire, r_force"], ["K", "an explicit gain K"]], mode, (m) => {
+        const state = this.scenario.controller.state;
         this.scenario.controller = m === "named" ? { kind: "lqr", weights: "ride-moderate" }
           : m === "custom" ? { kind: "lqr", q_rattle: 1e4, q_tire: 1e5, r_force: 1e-4 }
             : { kind: "lqr", K: [null, null, null, null] };
+        if (state) this.scenario.controller.state = state;
         this.edited();
         this.render();
       });
-      if (mode === "named") return [modeSelect, this.field("controller.weights", choice("weights", "weight set", WEIGHT_SETS))];
+      if (mode === "named") return [modeSelect, this.field("controller.weights", choice("weights", "weight set", WEIGHT_SETS)), this.stateSelect()];
       if (mode === "custom") {
         return [modeSelect, this.field("controller.q_rattle", num("q_rattle", "q_rattle", "1/s⁴")),
-          this.field("controller.q_tire", num("q_tire", "q_tire", "1/s⁴")), this.field("controller.r_force", num("r_force", "r_force", "1/kg²"))];
+          this.field("controller.q_tire", num("q_tire", "q_tire", "1/s⁴")), this.field("controller.r_force", num("r_force", "r_force", "1/kg²")),
+          this.stateSelect()];
       }
       const units = ["N/m", "N·s/m", "N/m", "N·s/m"];
-      return [modeSelect, ...["zsusp", "vs", "zt", "vu"].map((x, i) => this.field(`controller.K[${i}]`, num(`K[${i}]`, `K ${x}`, units[i])))];
+      return [modeSelect, ...["zsusp", "vs", "zt", "vu"].map((x, i) => this.field(`controller.K[${i}]`, num(`K[${i}]`, `K ${x}`, units[i]))),
+        this.stateSelect()];
     }
-    if (kind === "skyhook") return [this.field("controller.c_sky_Nspm", num("c_sky_Nspm", "skyhook damping", "N·s/m", "120"))];
+    if (kind === "skyhook") return [this.field("controller.c_sky_Nspm", num("c_sky_Nspm", "skyhook damping", "N·s/m", "120")), this.stateSelect()];
     if (kind === "force_pid") return this.waveFields("controller.reference", "force reference", "N");
     if (kind === "position_pid") {
       return [...this.waveFields("controller.reference", "position reference", "m"),
@@ -237,6 +241,21 @@ export class ScenarioEditor {
       this.edited();
       this.render();
     }, fullPath);
+  }
+
+  /** What LQR or skyhook acts on: left out (true in simulation, the estimate on a rig),
+   * the true state, or the server's Kalman estimate from the measured channels. */
+  stateSelect() {
+    const c = this.scenario.controller;
+    return this.plainSelect("sc-controller-state", "state from", [
+      ["", "default"],
+      ["true", "true state"],
+      ["estimated", "Kalman estimate"],
+    ], c.state ?? "", (value) => {
+      if (value) c.state = value;
+      else delete c.state;
+      this.edited();
+    }, "controller.state");
   }
 
   plainSelect(id, label, options, current, onChange, errorPath = null) {

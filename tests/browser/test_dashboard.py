@@ -313,6 +313,23 @@ def test_the_servers_422_is_shown_next_to_the_field(dash: Dash) -> None:
     page.locator("#editor-box summary").click()
 
 
+def test_lqr_on_the_estimated_state_can_be_chosen(dash: Dash) -> None:
+    page = dash.page
+    dash.tab("Live")
+    page.select_option("[data-testid=preset-select]", "bump-lqr")
+    page.locator("#editor-box summary").click()
+    page.select_option("[data-path='controller.state']", "estimated")
+    page.select_option("#sc-lqr-mode", "custom")  # another design keeps the choice
+    assert page.input_value("[data-path='controller.state']") == "estimated"
+    page.click("[data-testid=start-run]")
+    dash.wait_status("finished")
+    run = dash.server.get("/api/runs?limit=1").json()[0]
+    scenario = dash.server.get(f"/api/runs/{run['id']}").json()["scenario"]
+    assert scenario["controller"]["state"] == "estimated"
+    page.select_option("[data-testid=preset-select]", "bump-passive")  # back to a clean form
+    page.locator("#editor-box summary").click()
+
+
 def test_the_page_survives_a_server_restart(dash: Dash) -> None:
     page = dash.page
     mark = len(dash.errors)
