@@ -1,4 +1,4 @@
-"""The sysfs board backend (server/agent/sysfs.py) against a fake sysfs tree under tmp_path.
+"""The sysfs board agent (server/agent/board.py, server/agent/sysfs.py) against a fake sysfs tree.
 
 The fake tree holds the attribute files a kernel would show (docs/board-agent.md, "The fake
 tree of the tests"); it does not emulate the kernel: a test writes what the ADC "reads" and
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from server.agent import board as board_file
 from server.agent import sysfs
 from server.agent.core import Faults, Reading, run_agent
 from server.agent.sysfs import SysfsBackend, board_from_mapping, load_board
@@ -113,8 +114,8 @@ def test_example_board_file_loads_and_is_documented() -> None:
     assert set(RIG_CHANNELS) <= {c.name for c in board.channels}
     assert board.root == "/"
     doc = (REPO / "docs" / "board-agent.md").read_text(encoding="utf-8")
-    keys = (sysfs.TOP_KEYS | sysfs.PWM_KEYS | sysfs.DIRECTION_KEYS | sysfs.CHANNEL_KEYS
-            | sysfs.LIMITS_KEYS | sysfs.LIMIT_INPUT_KEYS)
+    keys = (board_file.TOP_KEYS | board_file.PWM_KEYS | board_file.DIRECTION_KEYS
+            | board_file.CHANNEL_KEYS | board_file.LIMITS_KEYS | board_file.LIMIT_INPUT_KEYS)
     undocumented = sorted(k for k in keys if f"`{k}`" not in doc)
     assert not undocumented, f"docs/board-agent.md does not mention {undocumented}"
 
