@@ -16,9 +16,9 @@ LSB = 2·adc_range_V/2^adc_bits, the rounding of sim.calibration.Calibration.to_
 
 Every board path is absolute in the board's namespace and prefixed by ``root`` (default
 "/"; the board file: server/agent/board.py), so the tests run against a fake tree in a
-temporary folder. A write opens the file,
-writes ASCII decimal plus "\\n" and closes it, as ``echo`` does; a value is written only
-when it changes (sysfs writes cost time at 1 kHz), and re-written after any failure.
+temporary folder. A write opens the file, writes ASCII decimal plus "\\n" and closes it, as
+``echo`` does; a value is written only when it changes (sysfs writes cost time at 1 kHz),
+and re-written after any failure.
 """
 
 from __future__ import annotations
