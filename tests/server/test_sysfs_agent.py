@@ -11,7 +11,10 @@ import io
 import json
 import math
 import re
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 import tomllib
@@ -414,3 +417,61 @@ def test_agent_end_to_end_with_watchdog(tree: Path) -> None:
         agent.join(5.0)
     assert not agent.is_alive()
     assert '"stopped"' in log.getvalue()
+
+
+# --- the whole chain: `quartercar serve --rig udp://` driving `quartercar agent --sysfs` -----
+
+
+@pytest.mark.slow
+def test_the_server_drives_a_fake_board_through_the_agents_cli(tree: Path) -> None:
+    """Real processes: the server's open-loop 7 V (duty 0.5) reaches the PWM files, the ADC
+    files come back scaled in the trace, and the server killed leaves duty 0 within 0.1 s."""
+    from live_agent import free_udp_port
+    from live_server import Server
+
+    put(tree, f"{IIO}/in_voltage0_raw", "5000")  # zsusp: 5.000 V, mid-travel of 0..10 V
+    put(tree, f"{IIO}/in_voltage3_raw", "5000")  # zt
+    put(tree, f"{IIO}/in_voltage1_raw", "100")  # force: 0.100 V
+    port = free_udp_port()
+    agent = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "agent", "--sysfs", str(tree / "board.toml"),
+         "--port", str(port)], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    server = Server(tree / "data", rig=f"udp://127.0.0.1:{port}")
+    try:
+        assert agent.stdout is not None
+        assert json.loads(agent.stdout.readline())["state"] == "listening"
+        server.start()
+        scenario = {"name": "board-open-loop", "duration_s": 20.0,
+                    "road": {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0},
+                    "actuator": {"kind": "voice_coil"},
+                    "controller": {"kind": "open_loop", "voltage": {
+                        "kind": "step", "height_V": 7.0, "start_s": 0.0, "rise_s": 0.01}}}
+        r = server.post("/api/runs", json={"scenario": scenario})
+        assert r.status_code == 201, r.text
+        deadline = time.monotonic() + 10.0
+        # duty 0.5 goes as round(0.5·32767) = 16384 counts: 25000.8 ns of the 50 µs period
+        while attr(tree, f"{PWM}/duty_cycle").strip() != "25001":
+            assert time.monotonic() < deadline, attr(tree, f"{PWM}/duty_cycle")
+            time.sleep(0.02)
+        assert attr(tree, f"{PWM}/enable").strip() == "1"
+        assert attr(tree, f"{GPIO}/value").strip() == "1"  # positive duty: DIR high
+        time.sleep(0.5)
+        csv = server.get(f"/api/runs/{r.json()['id']}/csv").text.splitlines()
+        header, last = csv[0].split(","), csv[-1].split(",")
+        row = dict(zip(header, (float(v) for v in last), strict=True))
+        cal = Calibration.of(Sensors())
+        assert row["zsusp"] == pytest.approx(0.0, abs=1e-12)  # 5 V is 16384 counts: 0 m
+        assert row["f_act"] == pytest.approx(round(0.1 / LSB_V) * cal.scale[0])  # 37.1 N
+        assert row["duty"] == pytest.approx(0.5) and row["stale"] == 0.0
+        killed = time.monotonic()
+        server.kill_all()
+        while attr(tree, f"{PWM}/duty_cycle").strip() != "0":
+            assert time.monotonic() - killed < 1.0
+            time.sleep(0.002)
+        took = time.monotonic() - killed
+        assert took < 0.1, f"the board's duty went to 0 {took * 1e3:.0f} ms after the kill"
+        assert attr(tree, f"{PWM}/enable").strip() == "0"
+    finally:
+        server.stop()
+        agent.send_signal(signal.SIGTERM)
+        agent.communicate(timeout=10)
