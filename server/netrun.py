@@ -84,26 +84,18 @@ class NetworkRun(MeasuredLoop):
         row = self.step_measured(None if got is None else got.values, self._truth)
         if self.rig_estopped and self.status == "running":
             self.status = "estopped"
-        estop = bool(self._mem_estop())
+        estop = self.estop_pressed
         self._estop_sent = self._estop_sent or estop
         self.link.send(self.duty, self.driver_enabled, estop=estop,
                        road_m=self.road_setpoint(self.tick - 1))
         return row
 
-    def _mem_estop(self) -> float:
-        from sim.kernel import MEM_ESTOP
-
-        return float(self._mem[MEM_ESTOP])
-
     def _send_off(self, estop: bool) -> None:
         for _ in range(FINAL_COMMANDS):
             self.link.send(0.0, False, estop=estop)
 
-    def run(self) -> Any:
-        raise TypeError("a network run goes tick by tick in real time: call step()")
-
     def finish(self) -> dict[str, Any]:
         """Driver off (e-stop if the run had one), socket closed; the link's counters."""
-        self._send_off(estop=bool(self._mem_estop()) or self.status == "failed")
+        self._send_off(estop=self.estop_pressed or self.status == "failed")
         self.link.close()
         return self.link.summary(self.stale_ticks)

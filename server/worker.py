@@ -7,7 +7,10 @@
                                                                     LoopStats, RunEnded
 
 One rig, one live run at a time. For a run the loop builds ``Simulator(scenario, rig)`` and
-calls ``step()`` once per control tick; tick k is due at t0 + k·T. "realtime": sleep
+calls ``step()`` once per control tick; tick k is due at t0 + k·T. With a network rig
+(``rig_url`` udp://HOST:PORT) it builds ``server.netrun.NetworkRun`` instead: the same
+``step()`` and live changes, on the measurements of the rig's agent (one UDP command out and
+one sample in per tick, docs/rig-protocol.md); such runs are realtime only. "realtime": sleep
 (coarse) until SPIN_S before the deadline, then spin on ``time.perf_counter`` to it.
 Lateness is how far a tick started after its deadline; a tick more than one period late is
 an overrun. A late tick is computed at once: after a stall the loop catches up tick by tick
@@ -524,9 +527,8 @@ def _loop_main(cmd: Connection, data: Connection, replies: Connection, estop: An
                priority: bool, parent_pid: int) -> None:
     """Entry point of the loop process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the web process's to handle
-    loop = _Loop(cmd, _Outbox(data), _Outbox(replies), estop, running, rig, frame_interval_s,
-                 priority, parent_pid)
-    loop.rig_url = rig_url
+    loop = _Loop(cmd, _Outbox(data), _Outbox(replies), estop, running, rig, rig_url,
+                 frame_interval_s, priority, parent_pid)
     with contextlib.suppress(_ParentGoneError, BrokenPipeError):
         loop.serve()
 
@@ -543,16 +545,16 @@ def _wait_until(due: float) -> float:
 
 class _Loop:
     def __init__(self, cmd: Connection, out: _Outbox, replies: _Outbox, estop: Any,
-                 running: Any, rig: RigConfig, frame_interval_s: float, priority: bool,
-                 parent_pid: int) -> None:
+                 running: Any, rig: RigConfig, rig_url: str | None, frame_interval_s: float,
+                 priority: bool, parent_pid: int) -> None:
         self.cmd, self.out, self.replies = cmd, out, replies
         self.estop, self.running, self.rig = estop, running, rig
+        self.rig_url = rig_url  # None: the simulator; udp://HOST:PORT: a network rig
         self.frame_interval_s = frame_interval_s
         self.priority = priority
         self.parent_pid = parent_pid
         self.next_parent_check = 0.0
         self.quit = False
-        self.rig_url: str | None = None
 
     def serve(self) -> None:
         try:  # load the compiled code and the modules a run needs before the first run

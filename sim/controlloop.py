@@ -106,6 +106,11 @@ class ControlLoop:
         return self.status != "running"
 
     @property
+    def estop_pressed(self) -> bool:
+        """Whether `estop()` was called: the actuator is at zero from that tick on."""
+        return bool(self._mem[k.MEM_ESTOP])
+
+    @property
     def airborne_s(self) -> float:
         return float(self._mem[k.MEM_AIRBORNE])
 
