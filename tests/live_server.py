@@ -81,6 +81,9 @@ class Server:
     def post(self, path: str, **kw: Any) -> httpx.Response:
         return httpx.post(self.url + path, timeout=10.0, **kw)
 
+    def patch(self, path: str, body: Any) -> httpx.Response:
+        return httpx.patch(self.url + path, json=body, timeout=10.0)
+
     def kill(self) -> None:
         """SIGKILL, as a crash would end the server."""
         if self.proc is not None:

@@ -246,3 +246,23 @@ def test_a_rig_test_needs_the_voice_coil_and_an_answering_agent(
     assert r.status_code == 503 and "does not answer" in r.json()["detail"], r.text
     runs = server.get("/api/runs").json()
     assert runs[0]["status"] == "failed"
+
+
+def test_live_gains_tune_the_network_rig(server: Server, agent: Agent) -> None:
+    run_id = start(server, bump(5.0))
+    wait_samples(server, run_id, 300)
+    ok = server.patch(f"/api/runs/{run_id}/gains",
+                      {"force_pid": {"kp": 0.5, "ki": 40.0, "kd": 0.0}})
+    assert ok.status_code == 200, ok.text
+    lqr = server.patch(f"/api/runs/{run_id}/gains", {"lqr": {"weights": "ride-heavy"}})
+    assert lqr.status_code == 200, lqr.text
+    refused = server.patch(f"/api/runs/{run_id}/gains",
+                           {"force_pid": {"kp": 5000.0, "ki": 40.0, "kd": 0.0}})
+    assert refused.status_code == 409 and "unstable" in refused.json()["detail"]
+    server.post(f"/api/runs/{run_id}/stop")
+    run = wait_end(server, run_id)
+    assert run["status"] == "stopped"
+    changes = [e for e in run["events"] if e["kind"] == "gain_change"]
+    assert [e["index"] for e in changes] == [ok.json()["index"], lqr.json()["index"]]
+    got = trace(server, run_id)
+    assert len(got["t"]) == run["n_samples"]  # and the trace goes on through both changes
