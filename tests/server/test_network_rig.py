@@ -142,6 +142,22 @@ def test_a_bump_through_the_network_rig_matches_the_in_process_test(
     assert stats["link"]["commands_sent"] >= ticks
 
 
+def test_the_passive_bump_through_the_network_rig_matches_the_in_process_test(
+        server: Server, agent: Agent) -> None:
+    """No estimator in the loop: the coil in circuit at 0 V on both sides (a rig always has
+    its coil), so the comparison is with the very same in-process scenario."""
+    scenario = preset("bump-passive")
+    scenario["actuator"] = {"kind": "voice_coil"}
+    run = wait_end(server, start(server, scenario))
+    assert run["status"] == "finished", run
+    got = trace(server, run["id"])
+    offline, _ = simulate(scenario_from_mapping(scenario))
+    reference = offline.column("zsusp")
+    error = np.max(np.abs(got["zsusp"] - reference)) / np.max(np.abs(reference))
+    assert error < 0.05, f"zsusp differs by {error:.1%} of peak"
+    assert np.all(got["duty"] == 0.0)
+
+
 def test_the_agent_killed_fails_the_run_within_0_2_s(server: Server, agent: Agent) -> None:
     run_id = start(server, bump(20.0))
     wait_samples(server, run_id, 500)
