@@ -34,6 +34,7 @@ class Rig:
         self.store = Store(settings.data)
         self.hub = StreamHub(limit=settings.client_queue_frames)
         self.network = settings.rig != "sim"
+        self.delay_ticks = 1 if self.network else 0  # the gate's model of the rig (sim.gate)
         self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s,
                                  rig_url=settings.rig if self.network else None)
         self.worker.start()
@@ -70,6 +71,13 @@ class Rig:
             check_rig_scenario(validated)  # 422: a rig has a voice coil and no true state
             if chosen != "realtime":
                 raise ParameterError("pace", "a network rig runs in real time: use realtime")
+            from sim.gate import check_gains
+
+            # real hardware: the test's own gains must be stable with the rig's delay too
+            verdict = check_gains(validated, self.config, delay_ticks=self.delay_ticks)
+            if not verdict.stable:
+                raise HTTPException(409, f"the gate refuses this test on the network rig: "
+                                    f"{verdict.reason}")
         with self._lock:
             if self._live is not None:
                 raise HTTPException(409, f"run {self._live[0]} holds the rig; stop it first")
@@ -136,7 +144,8 @@ class Rig:
         else:
             kwargs["skyhook_c_sky_Nspm"] = gains["c_sky_Nspm"]
         # the gate judges the loop as it will be: earlier live changes, then this one
-        verdict = check_gains(scenario, self.config, **{**self._live_gains, **kwargs})
+        verdict = check_gains(scenario, self.config, **{**self._live_gains, **kwargs},
+                              delay_ticks=self.delay_ticks)
         if not verdict.stable:
             raise HTTPException(409, verdict.reason)
         try:

@@ -29,6 +29,11 @@ would only add the eigenvalue 1 or α without being part of the loop.
 
 Passive and open-loop tests have no gains: they are stable by the passive rig, and the
 result reports the open-loop spectral radius.
+
+A network rig (sim.rigloop, docs/rig-protocol.md) acts on the sample that answered the
+previous command: its duty comes one period late. `delay_ticks=1` adds that delay, u_k =
+v_(k−1), as one more state (`_delayed`). Its Kalman estimate is taken as the state (the
+filter's own dynamics are left out).
 """
 
 from __future__ import annotations
@@ -90,6 +95,7 @@ class _Loop:
     pid: PidGains | None
     rate_hz: float
     filter_hz: float | None
+    delay_ticks: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,6 +156,8 @@ def _matrix(plant: _Plant, g: _Loop) -> FloatArray:
     if g.loop == "none":
         return np.array(Phi)
     if g.loop == "ideal":
+        if g.delay_ticks:
+            return _delayed(Phi, Gamma, np.zeros((n, n)), -K)
         return np.asarray(Phi - np.outer(Gamma, K))
     pid = g.pid
     assert pid is not None  # _resolve sets it for the force and position loops
@@ -198,9 +206,25 @@ def _matrix(plant: _Plant, g: _Loop) -> FloatArray:
         M[i_d] = d
         M[i_d + 1] = y
     v *= sign
+    if g.delay_ticks:
+        return _delayed(Phi, Gamma, M, v)
     M[0:n, 0:n] = Phi
     M[0:n] += np.outer(Gamma, v)
     return M
+
+
+def _delayed(Phi: FloatArray, Gamma: FloatArray, M: FloatArray, v: FloatArray) -> FloatArray:
+    """The loop with the actuator one period late: the input u_k = v_(k−1), held in one more
+    state (a network rig acts on the sample that answered the previous command):
+    z' = [z, u],  x_(k+1) = Φ·x_k + Γ·u_k,  u_(k+1) = v·z_k; the controller rows of M stay."""
+    n, size = len(Gamma), len(v)
+    out = np.zeros((size + 1, size + 1))
+    out[0:size, 0:size] = M
+    out[0:n, 0:n] = Phi
+    out[0:n, n:size] = 0.0
+    out[0:n, size] = Gamma
+    out[size, 0:size] = v
+    return out
 
 
 def _radius(M: FloatArray) -> tuple[float, complex]:
@@ -226,7 +250,7 @@ def _number(value: object) -> object:
 
 def _resolve(scenario: Scenario, rig: RigConfig, lqr_K: Sequence[float] | FloatArray | None,
              c_sky: float | None, force_pid: PidGains | None,
-             position_pid: PidGains | None) -> _Loop:
+             position_pid: PidGains | None, delay_ticks: int = 0) -> _Loop:
     """Validate the new gains against the scenario; the loop they make with the rest."""
     ctrl = scenario.controller.kind
     coil = scenario.actuator.coil
@@ -266,14 +290,15 @@ def _resolve(scenario: Scenario, rig: RigConfig, lqr_K: Sequence[float] | FloatA
                                  "no position loop")
         position_pid = _pid_checked("position_pid", position_pid)
     rate = scenario.control_rate_hz
+    delay = validate.integer("delay_ticks", delay_ticks, 0, 1)
     if ctrl == "position_pid":
         pid = position_pid if position_pid is not None else scenario.controller.gains
-        return _Loop("position", ctrl, (0.0, 0.0, 0.0, 0.0), pid, rate, None)
+        return _Loop("position", ctrl, (0.0, 0.0, 0.0, 0.0), pid, rate, None, delay)
     if force_loop:
         pid = force_pid if force_pid is not None else scenario.actuator.force_pid
-        return _Loop("force", ctrl, K, pid, rate, scenario.actuator.filter_hz)
+        return _Loop("force", ctrl, K, pid, rate, scenario.actuator.filter_hz, delay)
     if ctrl in ("lqr", "skyhook"):
-        return _Loop("ideal", ctrl, K, None, rate, None)
+        return _Loop("ideal", ctrl, K, None, rate, None, delay)
     return _Loop("none", ctrl, (0.0, 0.0, 0.0, 0.0), None, rate, None)
 
 
@@ -281,9 +306,11 @@ def closed_loop_matrix(scenario: Scenario, rig: RigConfig, *,
                        lqr_K: Sequence[float] | FloatArray | None = None,
                        skyhook_c_sky_Nspm: float | None = None,
                        force_pid: PidGains | None = None,
-                       position_pid: PidGains | None = None) -> FloatArray:
+                       position_pid: PidGains | None = None,
+                       delay_ticks: int = 0) -> FloatArray:
     """M of z_(k+1) = M·z_k (module doc) for these gains; arguments as for check_gains."""
-    g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid)
+    g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid,
+                 delay_ticks)
     return _matrix(_plant(rig.mechanics, rig.actuator, scenario.period_s,
                           scenario.actuator.coil), g)
 
@@ -292,12 +319,14 @@ def check_gains(scenario: Scenario, rig: RigConfig, *,
                 lqr_K: Sequence[float] | FloatArray | None = None,
                 skyhook_c_sky_Nspm: float | None = None,
                 force_pid: PidGains | None = None,
-                position_pid: PidGains | None = None) -> GateResult:
+                position_pid: PidGains | None = None,
+                delay_ticks: int = 0) -> GateResult:
     """Judge the scenario's closed loop with these gains; what is not given keeps the
     scenario's value. Raises ParameterError (naming the field) for a gain out of its bounds
     or of a kind the test does not have (force_pid with an ideal actuator, lqr_K on a
-    skyhook test)."""
-    g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid)
+    skyhook test). delay_ticks = 1: the actuator acts one period late (a network rig)."""
+    g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid,
+                 delay_ticks)
     plant = _plant(rig.mechanics, rig.actuator, scenario.period_s, scenario.actuator.coil)
     rho, lam = _radius(_matrix(plant, g))
     rate = f"{g.rate_hz:g} Hz"
@@ -425,6 +454,9 @@ def _describe(g: _Loop) -> str:
         gains = ", ".join(f"{k:.4g}" for k in g.K)
         where = "on the ideal actuator" if g.loop == "ideal" else "as the force demand"
         parts.append(f"state feedback K = [{gains}] (N/m, N·s/m, N/m, N·s/m) {where}")
+    if g.delay_ticks:
+        parts.append("the actuator one period late (a network rig; its state estimate is "
+                     "taken as the state)")
     return "; ".join(parts)
 
 

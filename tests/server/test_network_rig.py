@@ -257,6 +257,10 @@ def test_a_rig_test_needs_the_voice_coil_and_an_answering_agent(
     ideal = preset("bump-lqr")
     r = server.post("/api/runs", json={"scenario": ideal})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-2:] == ["actuator", "kind"]
+    shaky = bump(1.0)
+    shaky["actuator"]["force_pid"]["kp"] = 1.2  # stable without the rig's delay, not with it
+    r = server.post("/api/runs", json={"scenario": shaky})
+    assert r.status_code == 409 and "one period late" in r.json()["detail"], r.text
     agent.stop()
     r = server.post("/api/runs", json={"scenario": bump(1.0)})
     assert r.status_code == 503 and "does not answer" in r.json()["detail"], r.text
@@ -275,6 +279,10 @@ def test_live_gains_tune_the_network_rig(server: Server, agent: Agent) -> None:
     refused = server.patch(f"/api/runs/{run_id}/gains",
                            {"force_pid": {"kp": 5000.0, "ki": 40.0, "kd": 0.0}})
     assert refused.status_code == 409 and "unstable" in refused.json()["detail"]
+    # stable in simulation (up to 1.70 V/N) but not with the rig's period of delay (0.94 V/N)
+    late = server.patch(f"/api/runs/{run_id}/gains",
+                        {"force_pid": {"kp": 1.2, "ki": 40.0, "kd": 0.0}})
+    assert late.status_code == 409 and "one period late" in late.json()["detail"], late.text
     server.post(f"/api/runs/{run_id}/stop")
     run = wait_end(server, run_id)
     assert run["status"] == "stopped"

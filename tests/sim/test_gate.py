@@ -350,3 +350,44 @@ def test_pid_gains_outside_their_bounds_cannot_even_be_built() -> None:
         PidGains(0.4, 40.0, 2e6)
     with pytest.raises(ParameterError, match=r"^derivative_filter_hz: must be > 0"):
         PidGains(0.4, 40.0, 0.0, 0.0)
+
+
+# -- a network rig: the actuator one period late ------------------------------------------------
+
+
+def test_one_period_of_delay_is_one_more_state_holding_the_input() -> None:
+    scenario = scenario_from_mapping(preset("bump-lqr"))  # ideal actuator: M = Φ − Γ·K
+    K = scenario.controller.gain(RIG.mechanics)
+    now = closed_loop_matrix(scenario, RIG)
+    late = closed_loop_matrix(scenario, RIG, delay_ticks=1)
+    assert late.shape == (5, 5)
+    Gamma = late[0:4, 4]
+    Phi = now + np.outer(Gamma, K)  # undo −Γ·K: the plant alone
+    np.testing.assert_allclose(late[0:4, 0:4], Phi, atol=1e-15)
+    np.testing.assert_allclose(late[4, 0:4], -K)  # the next input is −K·x_k
+    assert late[4, 4] == 0.0
+    # with no feedback the delay adds only the held input's eigenvalue 0
+    passive = closed_loop_matrix(scenario, RIG, lqr_K=[0.0, 0.0, 0.0, 0.0], delay_ticks=1)
+    eig = np.sort_complex(np.linalg.eigvals(passive))
+    expected = np.sort_complex(np.append(np.linalg.eigvals(Phi), 0.0))
+    np.testing.assert_allclose(eig, expected, atol=1e-12)
+    with pytest.raises(ParameterError, match="delay_ticks"):
+        check_gains(scenario, RIG, delay_ticks=2)
+
+
+def test_the_delay_lowers_the_force_loops_limit_and_the_reason_says_so() -> None:
+    scenario = scenario_from_mapping(preset("bump-lqr-actuator"))
+    gains = PidGains(1.2, 40.0, 0.0)
+    assert check_gains(scenario, RIG, force_pid=gains).stable  # limit about 1.70 V/N
+    late = check_gains(scenario, RIG, force_pid=gains, delay_ticks=1)
+    assert not late.stable
+    found = re.search(r"stable up to about ([0-9.]+) V/N", late.reason)
+    assert found is not None, late.reason
+    limit = float(found.group(1))
+    assert 0.8 < limit < 1.1, late.reason  # measured 0.9357 V/N
+    assert "one period late" in late.reason
+    # every thesis preset with the coil stays stable on a network rig
+    for p in presets():
+        s = scenario_from_mapping(p["scenario"])
+        if s.actuator.coil:
+            assert check_gains(s, RIG, delay_ticks=1).stable, p["name"]
