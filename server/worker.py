@@ -33,13 +33,13 @@ a third of one core; fast runs keep the normal priority.
 
 Transport, loop → web: a pipe whose write end is non-blocking, frames of an 8-byte length and
 a pickle, and a backlog in the loop process for what the pipe cannot take now, retried at
-every tick (`_Outbox`). Measured with a 5 s realtime prototype loop at 1 kHz, 40 frames/s,
-five alternating runs each, the web side reading only after 2.5 s:
+every tick (`server.pipes.Outbox`). Measured with a 5 s realtime prototype loop at 1 kHz,
+40 frames/s, five alternating runs each, the web side reading only after 2.5 s:
 - ``Connection.send`` blocks once the 64 KiB pipe is full: lateness p99 1244 ms. Ruled out.
 - ``multiprocessing.Queue.put`` never blocks, but its feeder thread takes the loop process's
   GIL: the send step of a tick took up to 2.6-3.3 ms in 3 runs of 5 (GIL hand-over).
 - non-blocking pipe + backlog: no thread, no GIL hand-over; the send step took at most
-  0.18-0.32 ms (a full catch-up write, here capped at FLUSH_BYTES per tick).
+  0.18-0.32 ms (a full catch-up write, here capped at server.pipes.FLUSH_BYTES per tick).
 The backlog is unbounded but never larger than the run's rows, which the loop keeps anyway
 for the final metrics; a web side that stops reading delays nothing and loses nothing.
 Replies to requests (start, gains) use a second pipe of the same kind, so `poll()` and a
@@ -76,20 +76,17 @@ Messages (frozen dataclasses, picklable), in the order the loop sent them:
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import gc
 import multiprocessing
 import os
-import pickle
 import select
 import signal
-import struct
 import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from multiprocessing.connection import Connection, wait
+from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnProcess
 from typing import Any, TypeAlias
 
@@ -97,6 +94,7 @@ import numpy as np
 
 from server.lateness import Lateness
 from server.netrun import NetworkRun
+from server.pipes import Inbox, Outbox
 from server.realtime import set_realtime_priority
 from server.riglink import RigLink, RigLinkError, parse_rig_url
 from sim import validate
@@ -116,14 +114,11 @@ SPIN_S = 3e-4
 at p99 on the development VM)."""
 STATS_INTERVAL_S = 0.25
 PARENT_CHECK_S = 0.1
-FLUSH_BYTES = 32768
-"""At most this much is written to the message pipe per tick (a catch-up write costs time)."""
 START_LEAD_S = 1e-3
 """Tick 0 is due this long after the run is built, so sending RunStarted never makes it late."""
 REPLY_GRACE_S = 0.2
 FLAT_ROAD = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}
 
-_HEADER = struct.Struct("<Q")
 _SEQ, _PRESS_T = 0, 1  # the e-stop counter and the perf_counter time of the last press
 
 
@@ -210,85 +205,6 @@ Stepper: TypeAlias = Simulator | NetworkRun
 """What the loop steps: the simulator, or a run on a network rig."""
 
 
-# -- framed pipes ---------------------------------------------------------------------------
-
-
-class _Outbox:
-    """Frames written to a non-blocking pipe; what it cannot take now waits here, in order.
-    `put` never blocks; `flush` writes what the pipe takes, up to `limit` bytes."""
-
-    def __init__(self, conn: Connection) -> None:
-        self._conn = conn  # keeps the fd open
-        self.fd = conn.fileno()
-        os.set_blocking(self.fd, False)
-        self._chunks: collections.deque[memoryview] = collections.deque()
-
-    @property
-    def pending(self) -> bool:
-        return bool(self._chunks)
-
-    def put(self, message: object) -> None:
-        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-        self._chunks.append(memoryview(_HEADER.pack(len(data)) + data))
-
-    def flush(self, limit: int = FLUSH_BYTES) -> None:
-        """Raises BrokenPipeError when the reader is gone."""
-        while self._chunks and limit > 0:
-            chunk = self._chunks[0]
-            try:
-                n = os.write(self.fd, chunk[:limit])
-            except BlockingIOError:
-                return
-            limit -= n
-            if n == len(chunk):
-                self._chunks.popleft()
-            else:
-                self._chunks[0] = chunk[n:]
-
-
-class _Inbox:
-    """The reading end of an _Outbox: whole frames, unpickled, in order."""
-
-    def __init__(self, conn: Connection) -> None:
-        self.conn = conn
-        self._fd = conn.fileno()
-        os.set_blocking(self._fd, False)
-        self._buf = bytearray()
-        self.eof = False
-
-    def read(self, timeout_s: float) -> list[Any]:
-        """The messages there now, waiting up to timeout_s for the first."""
-        deadline = time.perf_counter() + max(0.0, timeout_s)
-        while True:
-            self._fill()
-            out = self._parse()
-            remaining = deadline - time.perf_counter()
-            if out or self.eof or remaining <= 0:
-                return out
-            wait([self.conn], remaining)
-
-    def _fill(self) -> None:
-        while not self.eof and len(self._buf) < 1 << 24:
-            try:
-                data = os.read(self._fd, 1 << 20)
-            except BlockingIOError:
-                return
-            self.eof = not data
-            self._buf += data
-
-    def _parse(self) -> list[Any]:
-        out, at, size = [], 0, len(self._buf)
-        while size - at >= _HEADER.size:
-            (n,) = _HEADER.unpack_from(self._buf, at)
-            if size - at - _HEADER.size < n:
-                break
-            at += _HEADER.size
-            out.append(pickle.loads(self._buf[at:at + n]))
-            at += n
-        del self._buf[:at]
-        return out
-
-
 # -- the web side ---------------------------------------------------------------------------
 
 
@@ -307,8 +223,8 @@ class LoopWorker:
         self._running = ctx.RawValue("q", -1)
         self._process: SpawnProcess | None = None
         self._cmd: Connection | None = None
-        self._data: _Inbox | None = None
-        self._replies: _Inbox | None = None
+        self._data: Inbox | None = None
+        self._replies: Inbox | None = None
         self._closed = False
         self._request_id = 0
         self._open_run: int | None = None  # RunStarted seen by poll(), RunEnded not yet
@@ -347,7 +263,7 @@ class LoopWorker:
         for end in (cmd_read, data_write, reply_write):
             end.close()
         self._process, self._cmd = process, cmd_write
-        self._data, self._replies = _Inbox(data_read), _Inbox(reply_read)
+        self._data, self._replies = Inbox(data_read), Inbox(reply_read)
         try:
             self._await_reply(0, time.perf_counter() + timeout_s)
         except WorkerBusy:
@@ -527,7 +443,7 @@ def _loop_main(cmd: Connection, data: Connection, replies: Connection, estop: An
                priority: bool, parent_pid: int) -> None:
     """Entry point of the loop process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the web process's to handle
-    loop = _Loop(cmd, _Outbox(data), _Outbox(replies), estop, running, rig, rig_url,
+    loop = _Loop(cmd, Outbox(data), Outbox(replies), estop, running, rig, rig_url,
                  frame_interval_s, priority, parent_pid)
     with contextlib.suppress(_ParentGoneError, BrokenPipeError):
         loop.serve()
@@ -544,7 +460,7 @@ def _wait_until(due: float) -> float:
 
 
 class _Loop:
-    def __init__(self, cmd: Connection, out: _Outbox, replies: _Outbox, estop: Any,
+    def __init__(self, cmd: Connection, out: Outbox, replies: Outbox, estop: Any,
                  running: Any, rig: RigConfig, rig_url: str | None, frame_interval_s: float,
                  priority: bool, parent_pid: int) -> None:
         self.cmd, self.out, self.replies = cmd, out, replies
