@@ -20,7 +20,6 @@ import os
 import stat
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from typing import IO, Any, NoReturn
 
@@ -97,14 +96,9 @@ def load_rig_file(path: str | None) -> RigConfig:
     """The rig configuration of a TOML rig file, or the defaults when ``path`` is None."""
     if path is None:
         return RigConfig()
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise ParameterError("rig_file", f"cannot read {path!r}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("rig_file", f"{path!r} is not valid TOML: {exc}") from exc
-    return RigConfig.from_mapping(data)
+    from server.tomlfile import read_toml
+
+    return RigConfig.from_mapping(read_toml(path, "rig_file"))
 
 
 def load_json_file(path: str, field: str) -> Any:

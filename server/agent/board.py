@@ -10,12 +10,12 @@ ParameterError naming the TOML key.
 from __future__ import annotations
 
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from server.rigprotocol import ADC_RANGE_V_MAX, CHANNEL_NAME, MAX_CHANNELS
+from server.tomlfile import read_toml
 from sim import validate
 from sim.calibration import RIG_CHANNELS
 from sim.errors import ParameterError
@@ -205,11 +205,4 @@ def board_from_mapping(data: Mapping[str, Any]) -> BoardConfig:
 
 def load_board(path: str | os.PathLike[str]) -> BoardConfig:
     """The validated board file at ``path`` (TOML); errors are ParameterErrors."""
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise ParameterError("board_file", f"cannot read {str(path)!r}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("board_file", f"{str(path)!r} is not valid TOML: {exc}") from exc
-    return board_from_mapping(data)
+    return board_from_mapping(read_toml(path, "board_file"))
