@@ -33,14 +33,14 @@ import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 from typing import Any
+
+from stream_benchmark import api  # the same loopback JSON call (this folder is on the path)
 
 from sim.scenario import scenario_from_mapping
 
 ROOT = Path(__file__).resolve().parent.parent
-HTTP = urllib.request.build_opener(urllib.request.ProxyHandler({}))  # loopback: no proxy
 START_TIMEOUT_S = 120.0  # the first start after an edit of sim/ compiles (~30 s)
 LIVE = ("queued", "running")
 CHILDREN: list[tuple[subprocess.Popen[bytes], int]] = []  # each with the signal that stops it
@@ -54,14 +54,6 @@ def free_port(kind: int) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-def api(port: int, path: str, body: dict[str, Any] | None = None) -> Any:
-    data = None if body is None else json.dumps(body).encode()
-    request = urllib.request.Request(f"http://127.0.0.1:{port}{path}", data=data,
-                                     headers={"Content-Type": "application/json"})
-    with HTTP.open(request, timeout=10) as response:
-        return json.load(response)
 
 
 def spawn(args: list[str], out: Path, stop_signal: int) -> subprocess.Popen[bytes]:

@@ -82,8 +82,11 @@ def _lqr_options() -> _Parser:
     return parent
 
 
-def _number(text: str) -> int | float | str:
-    """The text as an int or float if it reads as one, else unchanged for the validator."""
+def number_or_text(text: str | None) -> Any:
+    """The text as an int or float if it reads as one, else unchanged for the validator
+    (None stays None: an option not given)."""
+    if text is None:
+        return None
     for convert in (int, float):
         try:
             return convert(text)
@@ -123,7 +126,7 @@ def load_json_file(path: str, field: str) -> Any:
 def _weights(args: argparse.Namespace) -> LqrWeights:
     """--weights NAME, or all three of --q-rattle, --q-tire, --r-force; default ride-moderate."""
     explicit = {
-        name: _number(getattr(args, name))
+        name: number_or_text(getattr(args, name))
         for name in ("q_rattle", "q_tire", "r_force")
         if getattr(args, name) is not None
     }
@@ -164,7 +167,7 @@ def _cmd_bode(args: argparse.Namespace) -> int:
     rig = load_rig_file(args.rig_file)
     weights = _weights(args)
     # Text that is not a number goes on to log_frequencies, which refuses it with its range.
-    f_min, f_max, points = (_number(t) for t in (args.f_min, args.f_max, args.points))
+    f_min, f_max, points = (number_or_text(t) for t in (args.f_min, args.f_max, args.points))
     freq = log_frequencies(f_min, f_max, points)  # type: ignore[arg-type]
     header, rows = bode_table(rig, weights, freq)
     if args.out == "-":
@@ -278,7 +281,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     rig = load_rig_file(args.rig_file)
     workers = None
     if args.workers is not None:
-        workers = validate.integer("workers", _number(args.workers), 1, MAX_WORKERS)
+        workers = validate.integer("workers", number_or_text(args.workers), 1, MAX_WORKERS)
     sweep = sweep_from_mapping(load_json_file(args.sweep, "sweep_file"))
     with contextlib.ExitStack() as stack:
         out = sys.stdout if args.out == "-" else stack.enter_context(_output_file(args.out))

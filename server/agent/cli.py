@@ -15,10 +15,9 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from typing import Any
 
 from server.agent.core import Backend, Faults, run_agent
-from server.cli import load_rig_file
+from server.cli import load_rig_file, number_or_text
 from sim import validate
 from sim.errors import ParameterError
 
@@ -63,23 +62,11 @@ def add_agent_parser(add: AddCommand) -> argparse.ArgumentParser:
     return agent
 
 
-def _number(text: str | None) -> Any:
-    """The text as an int or float if it reads as one, else unchanged for the validator."""
-    if text is None:
-        return None
-    for convert in (int, float):
-        try:
-            return convert(text)
-        except ValueError:
-            pass
-    return text
-
-
 def faults_of(args: argparse.Namespace) -> Faults:
     """The fault injection the options ask for (validated: ParameterError on a bad one)."""
-    return Faults(drop=_number(args.drop), delay_ms=_number(args.delay_ms),
-                  stall_after_s=_number(args.stall_after), stall_ms=_number(args.stall_ms),
-                  seed=_number(args.seed))
+    return Faults(drop=number_or_text(args.drop), delay_ms=number_or_text(args.delay_ms),
+                  stall_after_s=number_or_text(args.stall_after),
+                  stall_ms=number_or_text(args.stall_ms), seed=number_or_text(args.seed))
 
 
 def _backend(args: argparse.Namespace, seed: int) -> Backend:
@@ -97,7 +84,7 @@ def _backend(args: argparse.Namespace, seed: int) -> Backend:
 
 def cmd_agent(args: argparse.Namespace) -> int:
     """Check the options, build the backend, serve until SIGTERM or SIGINT (exit 0)."""
-    port = validate.integer("port", _number(args.port), 1, 65535)
+    port = validate.integer("port", number_or_text(args.port), 1, 65535)
     faults = faults_of(args)
     backend = _backend(args, faults.seed)
     return run_agent(backend, args.host, port, faults=faults, log=sys.stdout,
