@@ -168,7 +168,7 @@ def _cmd_bode(args: argparse.Namespace) -> int:
     weights = _weights(args)
     # Text that is not a number goes on to log_frequencies, which refuses it with its range.
     f_min, f_max, points = (number_or_text(t) for t in (args.f_min, args.f_max, args.points))
-    freq = log_frequencies(f_min, f_max, points)  # type: ignore[arg-type]
+    freq = log_frequencies(f_min, f_max, points)
     header, rows = bode_table(rig, weights, freq)
     if args.out == "-":
         _write_csv(sys.stdout, header, rows)
