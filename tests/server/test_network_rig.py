@@ -97,22 +97,19 @@ BUMP_WINDOW = (0.45, 0.75)
 """The bump (0.5-0.515 s) and the strong part of the response after it [s]."""
 
 
-def test_a_bump_through_the_network_rig_matches_the_in_process_test(
-        server: Server, agent: Agent) -> None:
-    """Every run records every tick; an undisturbed one is within 5 % of the in-process run.
+def undisturbed_bump(server: Server, scenario: dict[str, Any], reference: np.ndarray
+                     ) -> tuple[float, dict[str, np.ndarray], dict[str, Any]]:
+    """(max |zsusp − reference| / peak, trace, run) of the first of up to three runs whose
+    bump the machine left alone; every run must record every tick.
 
     Disturbed: a tick without a fresh sample during the bump. On this shared VM an answer
     is sometimes a few ms late (round trip max 1-9 ms); one stale tick while the wheel hits
-    the bump moved zsusp by up to 10 % of peak (measured, 1 run in 8). Such a run is real
-    behaviour of a late rig, not an error of the loop, so the test runs the bump up to three
-    times and compares the first run the machine left alone; all three disturbed fails.
+    the bump moved zsusp by up to 10 % of peak (measured, about 1 run in 8). Such a run is
+    real behaviour of a late rig, not an error of the loop, so it is run again; all three
+    disturbed fails.
     """
-    scenario = bump()
-    offline, _ = simulate(scenario_from_mapping(
-        {**scenario, "controller": {**scenario["controller"], "state": "estimated"}}))
-    reference = offline.column("zsusp")
-    peak = np.max(np.abs(reference))
-    ticks = 3001
+    ticks = round(scenario["duration_s"] * 1000) + 1
+    peak = float(np.max(np.abs(reference)))
     seen = []
     for _ in range(3):
         run = wait_end(server, start(server, scenario))
@@ -124,22 +121,33 @@ def test_a_bump_through_the_network_rig_matches_the_in_process_test(
         link = link_event(run)
         assert link["commands_sent"] >= ticks and link["garbage"] == 0
         assert got["stale"].sum() == link["stale_ticks"]
-        error = np.max(np.abs(got["zsusp"] - reference)) / peak
+        error = float(np.max(np.abs(got["zsusp"] - reference)) / peak)
         in_bump = (got["t"] >= BUMP_WINDOW[0]) & (got["t"] < BUMP_WINDOW[1])
         disturbed = int(got["stale"][in_bump].sum())
         seen.append(f"{error:.1%} of peak, {disturbed} stale ticks in the bump")
         if not disturbed:
-            break
+            assert error < 0.05, f"zsusp differs by {seen[-1]} (runs: {seen})"
+            return error, got, run
         time.sleep(3.0)  # the rig comes to rest before the next run
-    else:
-        raise AssertionError(f"the machine disturbed all three runs: {seen}")
-    assert error < 0.05, f"zsusp differs by {seen[-1]} (runs: {seen})"
+    raise AssertionError(f"the machine disturbed all three runs: {seen}")
+
+
+def test_a_bump_through_the_network_rig_matches_the_in_process_test(
+        server: Server, agent: Agent) -> None:
+    """Every tick recorded; an undisturbed run within 5 % of the in-process run (the same
+    test on the estimated state: a rig measures no velocities)."""
+    scenario = bump()
+    offline, _ = simulate(scenario_from_mapping(
+        {**scenario, "controller": {**scenario["controller"], "state": "estimated"}}))
+    reference = offline.column("zsusp")
+    _, got, _ = undisturbed_bump(server, scenario, reference)
     # what the CSV shows comes from the measurements; the virtual rig's truth is beside them
+    peak = np.max(np.abs(reference))
     assert np.array_equal(got["zsusp"], got["zsusp_meas"])
     assert np.max(np.abs(got["zsusp_true"] - got["zsusp"])) < 0.02 * peak
     assert np.all(np.isnan(got["i_coil"])) and np.all(np.isfinite(got["i_coil_true"]))
     stats = server.get("/api/stats").json()["loop"]
-    assert stats["link"]["commands_sent"] >= ticks
+    assert stats["link"]["commands_sent"] >= 3001
 
 
 def test_the_passive_bump_through_the_network_rig_matches_the_in_process_test(
@@ -148,13 +156,8 @@ def test_the_passive_bump_through_the_network_rig_matches_the_in_process_test(
     its coil), so the comparison is with the very same in-process scenario."""
     scenario = preset("bump-passive")
     scenario["actuator"] = {"kind": "voice_coil"}
-    run = wait_end(server, start(server, scenario))
-    assert run["status"] == "finished", run
-    got = trace(server, run["id"])
     offline, _ = simulate(scenario_from_mapping(scenario))
-    reference = offline.column("zsusp")
-    error = np.max(np.abs(got["zsusp"] - reference)) / np.max(np.abs(reference))
-    assert error < 0.05, f"zsusp differs by {error:.1%} of peak"
+    _, got, _ = undisturbed_bump(server, scenario, offline.column("zsusp"))
     assert np.all(got["duty"] == 0.0)
 
 
