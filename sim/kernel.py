@@ -106,7 +106,7 @@ def _divergence(x: np.ndarray) -> int:
 
 @kernel
 def limit_breach(f_act: float, v_coil: float, i_coil: float, zsusp: float,
-                  lim: np.ndarray, mem: np.ndarray) -> int:
+                 lim: np.ndarray, mem: np.ndarray) -> int:
     """The first limit breached (TRIP_ code), its value stored in mem; TRIP_NONE if none."""
     if abs(f_act) > lim[LIM_FORCE]:
         mem[MEM_TRIP_VALUE] = f_act
