@@ -70,6 +70,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, _validation_error)
     if settings.token is not None:
         app.middleware("http")(_guard_schema_pages)
+    from server.origin import install_guard
+
+    install_guard(app, settings)  # the last middleware added: the outermost, it runs first
     return app
 
 

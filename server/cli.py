@@ -350,6 +350,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "agent: quartercar agent)")
     serve.add_argument("--rig-file", metavar="FILE.toml", help="rig parameters to override")
     serve.add_argument("--token", help="operator token (or QUARTERCAR_TOKEN)")
+    serve.add_argument("--allowed-host", action="append", metavar="NAME",
+                       help="a Host name to answer besides the loopback names and the bound "
+                       "address (repeatable; or QUARTERCAR_ALLOWED_HOSTS=a,b)")
+    serve.add_argument("--allowed-origin", action="append", metavar="ORIGIN",
+                       help="an origin (https://HOST[:PORT]) whose pages may change state "
+                       "besides the server's own (repeatable; or QUARTERCAR_ALLOWED_ORIGINS)")
 
     from server.agent.cli import add_agent_parser  # it imports this module: deferred
 
@@ -365,7 +371,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     given = {k: v for k, v in (("host", args.host), ("port", args.port), ("data", args.data),
                                ("rig", args.rig), ("rig_file", args.rig_file),
-                               ("token", args.token)) if v is not None}
+                               ("token", args.token), ("allowed_hosts", args.allowed_host),
+                               ("allowed_origins", args.allowed_origin)) if v is not None}
     try:
         settings = Settings(**given)
     except pydantic.ValidationError as exc:

@@ -2,19 +2,21 @@
 
     QUARTERCAR_HOST=127.0.0.1  QUARTERCAR_PORT=8000  QUARTERCAR_DATA=./data
     QUARTERCAR_RIG=sim  QUARTERCAR_RIG_FILE=rig.toml  QUARTERCAR_TOKEN=…
+    QUARTERCAR_ALLOWED_HOSTS=rig.lab,10.0.0.5  QUARTERCAR_ALLOWED_ORIGINS=https://rig.lab
 
 The server binds 127.0.0.1 by default and refuses any other address unless an operator token
 is set (SPEC 10): a rig on a network must not take commands from anyone who can reach it.
+Lists (allowed_hosts, allowed_origins) come from the environment comma-separated.
 """
 
 from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 
 def is_loopback(host: str) -> bool:
@@ -39,6 +41,12 @@ class Settings(BaseSettings):
     rig_file: Path | None = Field(None, description="TOML rig file overriding parameters")
     token: str | None = Field(None, min_length=16,
                               description="operator token; required off loopback")
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        [], description="Host names served besides 127.0.0.1, localhost, [::1] and the bound "
+                        "address (docs/safety.md §Web origins)")
+    allowed_origins: Annotated[list[str], NoDecode] = Field(
+        [], description="origins (scheme://host[:port]) whose pages may change state besides "
+                        "the server's own")
     pace: Literal["realtime", "fast"] = Field("realtime", description="default pace of runs")
     frame_interval_s: float = Field(0.025, gt=0.0, le=0.05,
                                     description="stream frame period (>= 20 frames/s)")
@@ -53,6 +61,39 @@ class Settings(BaseSettings):
             from server.riglink import parse_rig_url
 
             parse_rig_url(value)  # ValueError naming the accepted form
+        return value
+
+    @field_validator("allowed_hosts", "allowed_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [part.strip() for part in value.split(",") if part.strip()]
+        return value
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _host_names(cls, value: list[str]) -> list[str]:
+        from server.origin import normalise_host
+
+        return [normalise_host(h) for h in value]  # ValueError naming the entry
+
+    @field_validator("allowed_origins")
+    @classmethod
+    def _origins(cls, value: list[str]) -> list[str]:
+        from server.origin import parse_origin
+
+        for origin in value:
+            parse_origin(origin)  # ValueError naming the entry
+        return value
+
+    @field_validator("token")
+    @classmethod
+    def _sendable_token(cls, value: str | None) -> str | None:
+        from server.auth import token_problem
+
+        problem = None if value is None else token_problem(value)
+        if problem:
+            raise ValueError(problem)
         return value
 
     @model_validator(mode="after")
