@@ -17,13 +17,17 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from server import analysis
 from server.auth import require_token
+from server.jsonbody import CheckedJsonRoute
 from server.rig import Rig, get_rig
+from server.tracecsv import attachment
 from sim.errors import ParameterError
 from sim.lqr import LqrWeights
 
 RigDep = Annotated[Rig, Depends(get_rig)]
-open_router = APIRouter(prefix="/api")
-router = APIRouter(prefix="/api", dependencies=[Depends(require_token)])
+# CheckedJsonRoute: an out-of-range number or a lone surrogate in a body is a 422 naming it
+open_router = APIRouter(prefix="/api", route_class=CheckedJsonRoute)
+router = APIRouter(prefix="/api", dependencies=[Depends(require_token)],
+                   route_class=CheckedJsonRoute)
 
 MAX_RUN_ID = 2**31 - 1
 
@@ -127,9 +131,9 @@ def get_run(run_id: int, rig: RigDep) -> dict[str, Any]:
 def run_csv(run_id: int, rig: RigDep) -> StreamingResponse:
     run = _run_or_404(rig, run_id)
     lines: Iterator[str] = rig.store.iter_csv(run_id)
-    name = f"run-{run_id}-{run['name']}.csv".replace('"', "")
+    disposition = attachment(f"run-{run_id}-{run['name']}.csv")
     return StreamingResponse(lines, media_type="text/csv",
-                             headers={"Content-Disposition": f'attachment; filename="{name}"'})
+                             headers={"Content-Disposition": disposition})
 
 
 @router.post("/runs/{run_id}/stop", summary="end the running test; status stopped")

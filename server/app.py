@@ -22,11 +22,14 @@ from fastapi.responses import JSONResponse
 from server.settings import Settings
 from sim.errors import ParameterError
 from sim.params import RigConfig
+from sim.validate import SHOWN_CHARS
 
 log = logging.getLogger("quartercar.server")
 MAX_BODY_BYTES = 8 * 1024 * 1024
 """Largest request body: a samples road of 200 000 points fits (SPEC 10: bounded uploads)."""
 SCHEMA_PAGES = ("/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc")
+MAX_MESSAGE_CHARS = 1000
+"""Longest 422 message; sim's own quote at most SHOWN_CHARS of a value (sim/validate.py)."""
 
 
 def load_rig_config(settings: Settings) -> RigConfig:
@@ -92,9 +95,18 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     """FastAPI's 422, without echoing the input: a NaN or a huge body must not come back
     (a NaN cannot even be written as JSON)."""
     assert isinstance(exc, RequestValidationError)
-    detail = [{k: v for k, v in err.items() if k in ("loc", "msg", "type")}
-              for err in exc.errors()]
+    detail = [{"loc": [_capped(p, SHOWN_CHARS) for p in err.get("loc", ())],
+               "msg": _capped(str(err.get("msg", "")), MAX_MESSAGE_CHARS),
+               "type": err.get("type", "value_error")} for err in exc.errors()]
     return JSONResponse(status_code=422, content={"detail": detail})
+
+
+def _capped(value: Any, limit: int) -> Any:
+    """A loc part or message as it goes out: a text cut to ``limit`` characters ("…" marks
+    the cut), so a 422 never echoes a huge input (a key, a name); other values as they are."""
+    if not isinstance(value, str) or len(value) <= limit:
+        return value
+    return value[:limit] + "…"
 
 
 async def _stats_ticker(rig: Any, interval_s: float) -> None:
@@ -112,7 +124,8 @@ async def _parameter_error(request: Request, exc: Exception) -> JSONResponse:
     where = "query" if request.method == "GET" else "body"
     loc = [where, *exc.field.split(".")] if exc.field else [where]
     return JSONResponse(status_code=422, content={"detail": [
-        {"loc": loc, "msg": str(exc), "type": "value_error"}]})
+        {"loc": [_capped(p, SHOWN_CHARS) for p in loc],
+         "msg": _capped(str(exc), MAX_MESSAGE_CHARS), "type": "value_error"}]})
 
 
 def _version() -> str:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from typing import IO
+from urllib.parse import quote
 
 import numpy as np
 
@@ -24,6 +25,23 @@ CHUNK_ROWS = 8192
 """Rows formatted into one piece of text by write_trace_csv."""
 
 _NOT_IN_A_NAME = frozenset(',"\r\n')
+_ATTR_CHARS = "!#$&+-.^_`|~"
+"""RFC 5987 attr-char besides letters and digits: left as they are in filename*."""
+
+
+def attachment(filename: str) -> str:
+    """The Content-Disposition of a download named ``filename`` (RFC 6266): an ASCII
+    ``filename="…"`` fallback (every character but printable ASCII, and ``" \\ %``, as
+    ``_``) and ``filename*=UTF-8''…``, the name percent-encoded, which browsers prefer.
+
+        attachment("run-3-テ.csv")
+        -> "attachment; filename=\"run-3-_.csv\"; filename*=UTF-8''run-3-%E3%83%86.csv"
+
+    Any text gives a valid header (control characters too: they are encoded, never sent).
+    """
+    fallback = "".join(c if " " <= c <= "~" and c not in '"\\%' else "_" for c in filename)
+    encoded = quote(filename.encode("utf-8", "replace"), safe=_ATTR_CHARS)
+    return f"attachment; filename=\"{fallback}\"; filename*=UTF-8''{encoded}"
 
 
 def header_line(columns: Sequence[str] = COLUMNS) -> str:

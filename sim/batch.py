@@ -69,7 +69,8 @@ def _set_path(target: dict[str, Any], path: str, value: Any) -> None:
     for key in keys[:-1]:
         child = node.get(key)
         if not isinstance(child, dict):
-            raise ParameterError(f"vary.{path}", f"the base scenario has no object at {key!r}")
+            raise ParameterError(f"vary.{path}", "the base scenario has no object at "
+                                 f"{validate.shown(key)}")
         node = child
     node[keys[-1]] = value
 

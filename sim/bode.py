@@ -83,7 +83,8 @@ def frequency_response(
     """
     gain = np.asarray(K, dtype=np.float64)
     if gain.shape != (4,) or not np.all(np.isfinite(gain)):
-        raise ParameterError("K", f"must be 4 finite numbers (N/m, N·s/m, N/m, N·s/m), got {K!r}")
+        raise ParameterError("K", "must be 4 finite numbers (N/m, N·s/m, N/m, N·s/m), got "
+                             f"{validate.shown(K)}")
     f = np.array(freq_hz, dtype=np.float64)
     if f.ndim != 1 or f.size == 0 or not np.all(np.isfinite(f)) or np.any(f < 0.0):
         raise ParameterError("freq_hz", "must be a non-empty 1-D array of finite values >= 0")

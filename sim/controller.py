@@ -194,7 +194,7 @@ def _lqr_gain_from_mapping(values: Mapping[str, Any]) -> Controller:
         raw = values["K"]
         if not isinstance(raw, list | tuple) or len(raw) != 4:
             raise ParameterError(f"{f}.K", f"must be a list of 4 gains for x = [zsusp, żs, zt, "
-                                 f"żu], got {raw!r}")
+                                 f"żu], got {validate.shown(raw)}")
         k = [validate.number(f"{f}.K[{i}]", g, -GAIN_LIMIT, GAIN_LIMIT) for i, g in
              enumerate(raw)]
         return Controller("lqr", K=(k[0], k[1], k[2], k[3]))

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from sim import kernel as k
+from sim import validate
 from sim.errors import ParameterError
 from sim.estimator import PACK_COLUMNS, Q_ROAD_DEFAULT_M2_PER_S, design_estimator, pack
 from sim.params import RigConfig
@@ -165,7 +166,7 @@ class ControlLoop:
             raise ParameterError("lqr", "this test has no LQR controller")
         gain = np.asarray(K, dtype=float)
         if gain.shape != (4,) or not np.all(np.isfinite(gain)):
-            raise ParameterError("lqr.K", f"must be 4 finite gains, got {K!r}")
+            raise ParameterError("lqr.K", f"must be 4 finite gains, got {validate.shown(K)}")
         self._ctrl[0:4] = gain
         return self._gain_event("lqr", {"K": [float(g) for g in gain]})
 
@@ -174,7 +175,7 @@ class ControlLoop:
             raise ParameterError("skyhook", "this test has no skyhook controller")
         if not (math.isfinite(c_sky_Nspm) and 0.0 <= c_sky_Nspm <= 1e5):
             raise ParameterError("skyhook.c_sky_Nspm", f"must be >= 0 and <= 100000, got "
-                                 f"{c_sky_Nspm!r}")
+                                 f"{validate.shown(c_sky_Nspm)}")
         self._ctrl[k.CTRL_CSKY] = c_sky_Nspm
         return self._gain_event("skyhook", {"c_sky_Nspm": c_sky_Nspm})
 

@@ -236,7 +236,7 @@ def _radius(M: FloatArray) -> tuple[float, complex]:
 def _pid_checked(field: str, gains: object) -> PidGains:
     if not isinstance(gains, PidGains):
         raise ParameterError(field, f"must be PidGains (kp, ki, kd, derivative_filter_hz), "
-                             f"got {gains!r}")
+                             f"got {validate.shown(gains)}")
     kp, ki, kd = (validate.number(f"{field}.{name}", getattr(gains, name), 0.0, PID_LIMIT)
                   for name in ("kp", "ki", "kd"))
     corner = validate.number(f"{field}.derivative_filter_hz", gains.derivative_filter_hz,
@@ -263,7 +263,7 @@ def _resolve(scenario: Scenario, rig: RigConfig, lqr_K: Sequence[float] | FloatA
             items = []
         if len(items) != 4:
             raise ParameterError("lqr.K", f"must be 4 gains for x = [zsusp, żs, zt, żu], "
-                                 f"got {lqr_K!r}")
+                                 f"got {validate.shown(lqr_K)}")
         checked = [validate.number(f"lqr.K[{i}]", _number(g), -K_LIMIT, K_LIMIT)
                    for i, g in enumerate(items)]
         K = (checked[0], checked[1], checked[2], checked[3])

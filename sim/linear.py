@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from sim import validate
 from sim.errors import ParameterError
 from sim.params import Mechanics
 
@@ -52,7 +53,7 @@ def _frozen(field: str, value: object, shape: tuple[int, ...]) -> FloatArray:
         array = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ParameterError(
-            field, f"must be a real array of shape {shape}, got {value!r}"
+            field, f"must be a real array of shape {shape}, got {validate.shown(value)}"
         ) from exc
     if array.shape != shape:
         raise ParameterError(field, f"must have shape {shape}, got {array.shape}")

@@ -13,6 +13,7 @@ import copy
 from functools import cache
 from typing import Any
 
+from sim import validate
 from sim.errors import ParameterError
 
 BUMP = {"kind": "bump", "height_m": 0.02, "length_m": 0.30, "speed_mps": 20.0, "start_s": 0.5}
@@ -114,4 +115,4 @@ def preset(name: str) -> dict[str, Any]:
         if n == name:
             return copy.deepcopy(s)
     names = ", ".join(n for n, _, _ in _catalogue())
-    raise ParameterError("preset", f"must be one of {names}, got {name!r}")
+    raise ParameterError("preset", f"must be one of {names}, got {validate.shown(name)}")

@@ -33,6 +33,7 @@ from sim.road import Shape, shape_from_mapping
 PLANTS = ("nonlinear", "linear")
 MAX_DURATION_S = 3600.0
 MAX_TICKS = 20_000_000
+MAX_NAME_CHARS = 200
 DEFAULT_STEP_S = 1e-3
 COIL_STEP_S = 2.5e-4  # a third of L/R = 0.75 ms of the default coil
 KEYS = {"name", "road", "controller", "actuator", "plant", "duration_s", "control_rate_hz",
@@ -84,9 +85,7 @@ def scenario_from_mapping(values: Mapping[str, Any]) -> Scenario:
     """Validate a scenario object; every error names its dotted field and the accepted range."""
     validate.mapping("scenario", values)
     validate.no_unknown_keys("", values, KEYS)
-    name = values.get("name", "test")
-    if not isinstance(name, str) or not 0 < len(name) <= 200:
-        raise ParameterError("name", f"must be a text of 1 to 200 characters, got {name!r}")
+    name = validate.text("name", values.get("name", "test"), MAX_NAME_CHARS)
     duration = validate.number("duration_s", values.get("duration_s", 3.0), 0.0,
                                MAX_DURATION_S, lo_open=True)
     rate = validate.number("control_rate_hz", values.get("control_rate_hz", 1000.0), 10.0,

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from sim import kernel as k
+from sim import validate
 from sim.controlloop import ControlLoop
 from sim.errors import DivergenceError, ParameterError
 from sim.metrics import TRACE_COLUMNS, Tracking, compute_metrics
@@ -156,7 +157,8 @@ class Simulator(ControlLoop):
             raise ParameterError("initial_state", "can only be set before the first tick")
         state = np.asarray(x, dtype=float)
         if state.shape != (4,) or not np.all(np.isfinite(state)):
-            raise ParameterError("initial_state", f"must be 4 finite numbers, got {x!r}")
+            raise ParameterError("initial_state",
+                                 f"must be 4 finite numbers, got {validate.shown(x)}")
         self._x[0:4] = state
 
 
