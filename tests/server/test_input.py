@@ -209,8 +209,8 @@ def test_a_token_of_any_printable_characters_works_as_header_and_cookie(
         tmp_path: Path, token: str) -> None:
     with TestClient(create_app(Settings(data=tmp_path, token=token))) as c:
         assert c.get("/api/runs").status_code == 401
-        header = "Bearer ".encode() + token.encode("utf-8")
-        r = c.get("/api/runs", headers=[(b"authorization", header)])  # type: ignore[list-item]
+        header = b"Bearer " + token.encode("utf-8")
+        r = c.get("/api/runs", headers=[(b"authorization", header)])
         assert r.status_code == 200, token
         page_cookie = quote(token, safe="-_.!~*'()")  # what encodeURIComponent gives
         assert c.get("/api/runs", headers={"cookie": f"quartercar_token={page_cookie}"}
