@@ -72,6 +72,23 @@ def browser() -> Iterator[Any]:
             b.close()
 
 
+@pytest.fixture(scope="module")
+def launch_browser(browser: Any) -> Iterator[Any]:
+    """Launch another Chromium like `browser`, with extra command-line arguments (e.g.
+    --host-resolver-rules, to point a foreign name at 127.0.0.1); closed after the module."""
+    launched: list[Any] = []
+
+    def launch(*extra: str) -> Any:
+        b = browser.browser_type.launch(executable_path=chromium_path(),
+                                        args=[*CHROMIUM_ARGS, *extra])
+        launched.append(b)
+        return b
+
+    yield launch
+    for b in launched:
+        b.close()
+
+
 @pytest.fixture(scope="session")
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
