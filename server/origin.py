@@ -75,9 +75,10 @@ class Policy:
         """The loopback names, the bound address (unless a wildcard) and the configured names;
         ValueError names a configured entry that is not a host name or an origin."""
         hosts = set(LOOPBACK_HOSTS)
-        bound = normalise_host(bound_host)
-        if bound not in WILDCARDS:
-            hosts.add(bound)
+        with contextlib.suppress(ValueError):  # an address no Host header can name adds none
+            bound = normalise_host(bound_host)
+            if bound not in WILDCARDS:
+                hosts.add(bound)
         hosts.update(normalise_host(h) for h in allowed_hosts)
         return cls(frozenset(hosts), frozenset(parse_origin(o) for o in allowed_origins))
 

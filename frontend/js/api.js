@@ -5,7 +5,13 @@
 // status and the server's `detail` (a sentence for 404/409, a list of {loc, msg, type}
 // for 422). With an operator token on the server a 401 opens the token dialog once; the
 // token goes into the cookie the server reads (a browser cannot put headers on a
-// WebSocket), then the call is repeated.
+// WebSocket), then the call is repeated. The cookie holds the token percent-encoded
+// (encodeURIComponent), which the server decodes (server/auth.py): a token of any printable
+// characters, ; , " spaces + / = % and non-ASCII among them, survives the cookie.
+//
+// Every call is same-origin: the browser adds this page's Origin to the POST and PATCH
+// requests, the one origin the server lets change the rig besides those it is configured
+// with (docs/safety.md, web origins); bodies are JSON, the only kind it takes.
 
 export const TOKEN_COOKIE = "quartercar_token";
 
@@ -34,6 +40,7 @@ export function setTokenPrompt(fn) {
   askToken = fn;
 }
 
+/** Keep the token for this site: percent-encoded, since a cookie value cannot hold ; , or spaces. */
 export function storeToken(token) {
   const secure = location.protocol === "https:" ? "; Secure" : "";
   document.cookie = `${TOKEN_COOKIE}=${encodeURIComponent(token)}; path=/; SameSite=Strict${secure}`;

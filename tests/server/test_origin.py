@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import strategies as st
 from starlette.testclient import WebSocketDenialResponse
 
 from server.app import create_app
@@ -338,3 +340,37 @@ def test_settings_refuse_bad_hosts_and_origins(tmp_path: Path) -> None:
         Settings(data=tmp_path, allowed_origins=["null"])
     s = Settings(data=tmp_path, allowed_hosts="Rig.Lab, ::1", allowed_origins="https://rig.lab")
     assert (s.allowed_hosts, s.allowed_origins) == (["rig.lab", "[::1]"], ["https://rig.lab"])
+
+
+HEADER_NAMES = st.sampled_from(["host", "origin", "content-type", "content-length",
+                                "sec-fetch-site", "transfer-encoding", "cookie"])
+HEADER_VALUES = st.one_of(
+    st.sampled_from(["127.0.0.1:8000", "localhost", "evil.example", "http://evil.example",
+                     "http://127.0.0.1:8000", "null", "cross-site", "same-origin",
+                     "application/json", "text/plain", "0", "12", "chunked", ""]),
+    st.text(max_size=40))
+
+
+@given(method=st.sampled_from(["GET", "HEAD", "OPTIONS", "POST", "PATCH", "PUT", "DELETE"]),
+       path=st.sampled_from(["/", "/api/runs", "/api/estop", "/api/runs/1/stop"]),
+       headers=st.lists(st.tuples(HEADER_NAMES, HEADER_VALUES), max_size=8),
+       websocket=st.booleans())
+def test_check_is_total_and_never_lets_a_foreign_origin_change_state(
+        method: str, path: str, headers: list[tuple[str, str]], websocket: bool) -> None:
+    r = check(method, path, headers, POLICY, websocket=websocket)
+    assert r is None or r.status in (400, 403, 415, 421)
+    origins = [v for n, v in headers if n == "origin"]
+    hosts = [v for n, v in headers if n == "host"]
+    if r is None:
+        assert len(hosts) == 1
+        assert split_host(hosts[0])[0] in POLICY.hosts
+        if websocket or method not in ("GET", "HEAD", "OPTIONS"):
+            assert len(origins) <= 1
+            sites = [v.strip().lower() for n, v in headers if n == "sec-fetch-site"]
+            assert "cross-site" not in sites
+            if origins:
+                given_origin = parse_origin(origins[0])  # a refused one would raise
+                port = split_host(hosts[0])[1] or 80
+                assert given_origin in POLICY.origins or (
+                    given_origin[0] == "http" and given_origin[1] in POLICY.hosts
+                    and given_origin[2] == port)
