@@ -36,6 +36,8 @@ from typing import TYPE_CHECKING
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from sim.validate import SHOWN_CHARS
+
 if TYPE_CHECKING:
     from starlette.applications import Starlette
 
@@ -48,8 +50,6 @@ SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 ESTOP_PATH = "/api/estop"
 DEFAULT_PORTS = {"http": 80, "https": 443}
 WILDCARDS = frozenset({"0.0.0.0", "[::]"})
-SHOWN_CHARS = 80
-"""Longest part of a header value quoted back in a refusal."""
 _CHECKED_ONCE = ("host", "origin", "content-type", "sec-fetch-site")
 
 
@@ -163,8 +163,9 @@ def check(method: str, path: str, headers: Sequence[tuple[str, str]], policy: Po
     except ValueError as exc:
         return Refusal(400, f"the Host header {_shown(host_header)} is malformed: {exc}")
     if host not in policy.hosts:
-        return Refusal(421, f"this server does not answer for the host {_shown(host)}: it "
-                       f"answers for {', '.join(sorted(policy.hosts))} (add a name with "
+        # the names it does answer for are not listed: a rebound page can read this answer
+        return Refusal(421, f"this server does not answer for the host {_shown(host)} (it "
+                       "answers for 127.0.0.1, localhost, [::1] and the names given with "
                        "--allowed-host or QUARTERCAR_ALLOWED_HOSTS)")
     if not websocket and method.upper() in SAFE_METHODS:
         return None
