@@ -374,3 +374,14 @@ def test_check_is_total_and_never_lets_a_foreign_origin_change_state(
                 assert given_origin in POLICY.origins or (
                     given_origin[0] == "http" and given_origin[1] in POLICY.hosts
                     and given_origin[2] == port)
+
+
+def test_every_refusal_status_is_in_the_docs() -> None:
+    root = Path(__file__).resolve().parents[2]
+    api = (root / "docs" / "api.md").read_text(encoding="utf-8")
+    safety = (root / "docs" / "safety.md").read_text(encoding="utf-8")
+    for status in (400, 403, 415, 421):
+        assert f"\n| {status} |" in api, f"docs/api.md's error table lacks {status}"
+        assert str(status) in safety.split("## Web origins, hosts and tokens", 1)[1]
+    for setting in ("allowed_hosts", "allowed_origins", "--allowed-host", "--allowed-origin"):
+        assert setting in safety, setting
