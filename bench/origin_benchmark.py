@@ -9,7 +9,10 @@ Measures, in this run, with the headers Chromium sends for the dashboard's
 2. one ASGI request through `OriginGuard` around an app that answers 200 at once, against the
    same app without the guard (the reference: the guard's share of the cheapest request);
 3. a real route, `GET /api/health` through the whole app (FastAPI, the token dependency),
-   with TestClient, for scale.
+   with TestClient, for scale;
+4. server/jsonbody.py's checked parse of a 7 MB body against json.loads of the same body
+   (the reference): a samples road of 400 000 floats (the fast check), and 3.4 M zeros
+   ending in 1e999 (the slowest: the walk goes through every value to the last).
 
 Prints medians of repeats, in microseconds, and the ratios (shared machines are noisy:
 compare ratios, not absolute times).
@@ -18,6 +21,7 @@ compare ratios, not absolute times).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import statistics
 import tempfile
 import time
@@ -96,6 +100,30 @@ def main() -> None:
             whole = median_us(lambda: client.get("/api/health"), 300, repeats=5)
     print(f"GET /api/health through the app:     {whole:8.2f} µs  "
           f"(the guard is {100 * (guarded - bare) / whole:.1f} % of it)")
+    json_bodies()
+
+
+def json_bodies() -> None:
+    import json
+
+    from fastapi import HTTPException
+
+    from server.jsonbody import loads
+
+    road = {"scenario": {"road": {"kind": "samples",
+                                  "t_s": [i * 1e-3 for i in range(200_000)],
+                                  "zr_m": [1e-3 * (i % 97) / 97 for i in range(200_000)]}}}
+    cases = [("samples road", json.dumps(road).encode()),
+             ("zeros, then 1e999", ("[" + "0," * 3_400_000 + "1e999]").encode())]
+    for label, body in cases:
+        def checked(body: bytes = body) -> None:
+            with contextlib.suppress(HTTPException):  # the second body's 422
+                loads(body)
+
+        ours = median_us(checked, 1, repeats=3) / 1e6
+        reference = median_us(lambda body=body: json.loads(body), 1, repeats=3) / 1e6
+        print(f"{label:18s} {len(body) / 1e6:4.1f} MB: checked {ours:5.2f} s, json.loads "
+              f"{reference:5.2f} s (×{ours / reference:.1f})")
 
 
 if __name__ == "__main__":

@@ -153,6 +153,30 @@ def test_find_problem_walks_everything_in_order() -> None:
         "n": 12345678901234567890, "f": -2.5e300}
 
 
+@pytest.mark.parametrize(("body", "expected"), [
+    (b'{"name": "NaN and Infinity, e+999"}', {"name": "NaN and Infinity, e+999"}),
+    (b'{"name": "\\ud83d\\ude97"}', {"name": "🚗"}),
+    ('{"name": "한국어 텍스트"}'.encode(), {"name": "한국어 텍스트"}),
+    (b'{"n": 1' + b"0" * 150 + b"}", {"n": 10**150}),
+    (b'{"x": 1.5e-300, "y": -1e308}', {"x": 1.5e-300, "y": -1e308}),
+    (b'{"name": "\\\\ud800"}', {"name": "\\ud800"}),  # an escaped backslash, no surrogate
+])
+def test_false_alarms_of_the_fast_check_still_parse(body: bytes, expected: Any) -> None:
+    assert loads(body) == expected
+
+
+@pytest.mark.parametrize(("body", "loc"), [
+    (b'{"m": 1' + b"0" * 249 + b'e99}', ["body", "m"]),  # 1e349: a mantissa and an exponent
+    (b'{"r": "\xed\xa0\x80"}', ["body", "r"]),  # a surrogate as raw bytes
+    (b'[0, "a", "\\ude97"]', ["body", 2]),  # a low half alone
+    (b'{"a": [1, {"b": -Infinity}]}', ["body", "a", 1, "b"]),
+])
+def test_what_only_the_walk_names(body: bytes, loc: list[Any]) -> None:
+    with pytest.raises(HTTPException) as raised:
+        loads(body)
+    assert raised.value.detail[0]["loc"] == loc
+
+
 # ---- no echo
 
 
