@@ -349,6 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--rig", help="sim (the simulator, default) or udp://HOST:PORT (a rig "
                        "agent: quartercar agent)")
     serve.add_argument("--rig-file", metavar="FILE.toml", help="rig parameters to override")
+    serve.add_argument("--rig-key", metavar="FILE", help="the rig key shared with the agent "
+                       "(or QUARTERCAR_RIG_KEY_FILE; default: $XDG_CONFIG_HOME/quartercar/"
+                       "rig.key or ~/.config/quartercar/rig.key, made on first use)")
     serve.add_argument("--token", help="operator token (or QUARTERCAR_TOKEN)")
 
     from server.agent.cli import add_agent_parser  # it imports this module: deferred
@@ -365,7 +368,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     given = {k: v for k, v in (("host", args.host), ("port", args.port), ("data", args.data),
                                ("rig", args.rig), ("rig_file", args.rig_file),
-                               ("token", args.token)) if v is not None}
+                               ("rig_key_file", args.rig_key), ("token", args.token))
+             if v is not None}
     try:
         settings = Settings(**given)
     except pydantic.ValidationError as exc:
@@ -373,6 +377,15 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         where = ".".join(str(p) for p in first["loc"]) or "settings"
         raise ParameterError(where, str(first["msg"]).removeprefix("Value error, ")) from exc
     load_rig_file(args.rig_file)  # a bad rig file is one line here, not a traceback later
+    if settings.rig != "sim":  # the same for the rig key (made here on first use)
+        from server import rigkey
+
+        try:
+            rigkey.load(settings.rig_key_file, on_create=lambda path: print(
+                f"quartercar: made a new rig key in {path} (copy it to the agent's machine "
+                "if the agent runs elsewhere)", file=sys.stderr, flush=True))
+        except rigkey.RigKeyError as exc:
+            raise ParameterError("rig_key_file", str(exc)) from exc
     _check_data_folder(settings.data)
     import uvicorn
 

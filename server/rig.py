@@ -14,6 +14,7 @@ from typing import Any
 
 from fastapi import HTTPException, Request
 
+from server import rigkey
 from server.hub import StreamHub
 from server.pump import Pump
 from server.settings import Settings
@@ -35,8 +36,9 @@ class Rig:
         self.hub = StreamHub(limit=settings.client_queue_frames)
         self.network = settings.rig != "sim"
         self.delay_ticks = 1 if self.network else 0  # the gate's model of the rig (sim.gate)
+        key = rigkey.load(settings.rig_key_file) if self.network else None
         self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s,
-                                 rig_url=settings.rig if self.network else None)
+                                 rig_url=settings.rig if self.network else None, rig_key=key)
         self.worker.start()
         self.pump = Pump(self.worker, self.store, self.hub, loop)
         self._lock = threading.Lock()

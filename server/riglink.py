@@ -1,18 +1,20 @@
-"""The server's end of a network rig: one UDP socket to an agent speaking qcr1.
+"""The server's end of a network rig: one UDP socket to an agent speaking qcr2.
 
-Used by the loop process only (server.worker), once per run:
+Used by the loop process only (server.worker), once per run, so each run is one session:
 
-    link = RigLink(host, port, calibration, agent_watchdog_ms)
-    values = link.handshake(timeout_s)        # hello + first sample, channels checked
+    link = RigLink(host, port, calibration, agent_watchdog_ms, key)
+    values = link.handshake(timeout_s)        # session opened, channels checked, 1st sample
     every tick:  sample = link.receive()      # the newest valid sample since the last tick
                  link.send(duty, enable, estop, road_m)
     link.close()
 
 Nothing here blocks: the socket is non-blocking and `receive` drains whatever arrived. Each
-datagram is decoded (server.rigprotocol); what does not decode, or is not a sample or hello,
-is garbage: counted and dropped. A sample not newer than the newest accepted one (late or
-duplicated) is counted as old and dropped. The round trip of a tick is the time from sending
-a command to the kernel's receive stamp of the sample that names it (command_seq).
+datagram goes through the session (server.rigsession.ServerSession): what does not decode or
+is not a sample or hello is garbage; a tag that does not match is unauthenticated; a sample
+of another session is wrong_session; one not newer than the newest accepted one (late,
+duplicated, replayed) is old: each counted and dropped. The round trip of a tick is the time
+from sending a command to the kernel's receive stamp of the sample that names it
+(command_seq).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 
 from server import rigprotocol as rp
 from server.lateness import Lateness
+from server.rigsession import Refused, ServerSession
 from sim.calibration import RIG_CHANNELS, Calibration
 
 SEND_RING = 4096
@@ -61,6 +64,8 @@ class LinkCounters:
     samples_received: int = 0
     samples_old: int = 0
     garbage: int = 0
+    unauthenticated: int = 0
+    wrong_session: int = 0
     hellos: int = 0
     answered: int = 0
     rtt: Lateness = field(default_factory=lambda: Lateness(1.0))
@@ -72,6 +77,7 @@ class LinkCounters:
         return {
             "commands_sent": self.commands_sent, "samples_received": self.samples_received,
             "samples_old": self.samples_old, "garbage": self.garbage,
+            "unauthenticated": self.unauthenticated, "wrong_session": self.wrong_session,
             "lost": max(0, self.commands_sent - self.answered - in_flight),
             "stale_ticks": stale_ticks,
             "rtt_p50_ms": self.rtt.quantile_s(0.5) * ms,
@@ -104,13 +110,13 @@ class RigLink:
     """The UDP link to one agent (module docstring)."""
 
     def __init__(self, host: str, port: int, calibration: Calibration,
-                 agent_watchdog_ms: int) -> None:
+                 agent_watchdog_ms: int, key: bytes) -> None:
         self.address = (host, port)
         self.calibration = calibration
         self.agent_watchdog_ms = agent_watchdog_ms
         self.counters = LinkCounters()
+        self.session = ServerSession(key)
         self._seq = 0
-        self._newest: int | None = None
         self._index: list[int] | None = None  # RIG_CHANNELS' positions in the hello
         self._sent_at = np.full(SEND_RING, np.nan)
         self.hello: rp.Hello | None = None
@@ -148,21 +154,27 @@ class RigLink:
     # -- sending --------------------------------------------------------------------------
 
     def send(self, duty: float, enable: bool, estop: bool = False,
-             road_m: float | None = None, hello: bool = False) -> None:
-        """One command (never blocks; a full socket buffer or a refused port drops it)."""
+             road_m: float | None = None) -> None:
+        """One command (never blocks; a full socket buffer or a refused port drops it).
+        Only once the session is open (handshake): before, there is nothing to send under."""
+        if self.session.id is None:
+            raise RigLinkError("no session is open with the rig (handshake first)")
         self._seq = (self._seq + 1) % 2**32
         now = time.time_ns() * 1e-9  # the clock of the kernel's receive stamps
         command = rp.Command(seq=self._seq, timestamp_ns=time.monotonic_ns(),
-                             duty=min(max(duty, -1.0), 1.0), enable=enable and not estop,
-                             estop=estop, watchdog_ms=self.agent_watchdog_ms,
-                             road_m=None if road_m is None else min(max(road_m, -1.0), 1.0),
-                             hello=hello)
+                             session=self.session.id, duty=min(max(duty, -1.0), 1.0),
+                             enable=enable and not estop, estop=estop,
+                             watchdog_ms=self.agent_watchdog_ms,
+                             road_m=None if road_m is None else min(max(road_m, -1.0), 1.0))
         self._sent_at[self._seq % SEND_RING] = now
         if self.waiting_since_s is None:
             self.waiting_since_s = time.perf_counter()
         self.counters.commands_sent += 1
+        self._transmit(self.session.seal(command))
+
+    def _transmit(self, data: bytes) -> None:
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
-            self._sock.send(rp.encode(command))
+            self._sock.send(data)
 
     # -- receiving ------------------------------------------------------------------------
 
@@ -182,26 +194,21 @@ class RigLink:
 
     def _accept(self, data: bytes, arrived_ns: int) -> Received | None:
         c = self.counters
-        try:
-            message = rp.decode(data)
-        except rp.RigProtocolError:
-            c.garbage += 1
+        message = self.session.receive(data)
+        if isinstance(message, Refused):
+            name = "samples_old" if message.reason == "old" else message.reason
+            setattr(c, name, getattr(c, name) + 1)
             return None
         if isinstance(message, rp.Hello):
             c.hellos += 1
-            self._take_hello(message)
+            if self.hello is None:  # the session's first; a resent one says the same
+                self._take_hello(message)
             return None
-        if not isinstance(message, rp.Sample) or self._index is None:
-            c.garbage += 1
-            return None
-        if self._newest is not None and not rp.seq_newer(message.seq, self._newest):
-            c.samples_old += 1
-            return None
-        if len(message.counts) != len(self.hello.channels if self.hello else ()):
+        if self._index is None or self.hello is None or len(message.counts) != len(
+                self.hello.channels):
             c.garbage += 1
             return None
         now = time.perf_counter()
-        self._newest = message.seq
         c.samples_received += 1
         sent = self._sent_at[message.command_seq % SEND_RING]
         if np.isfinite(sent):
@@ -215,7 +222,6 @@ class RigLink:
 
     def _take_hello(self, hello: rp.Hello) -> None:
         self.hello = hello
-        self._newest = None  # a (re)started agent counts afresh
         missing = [name for name in RIG_CHANNELS if name not in hello.channels]
         if missing:
             self._index = None
@@ -231,17 +237,28 @@ class RigLink:
         self._index = [hello.channels.index(name) for name in RIG_CHANNELS]
 
     def handshake(self, timeout_s: float) -> Received:
-        """Ask for a hello (driver disabled) until a hello and a sample came; the sample."""
+        """Open the session and get its first sample: hello requests until a hello opened
+        it, then commands with the driver disabled until a sample came, each resent every
+        HANDSHAKE_RESEND_S; the sample."""
         deadline = time.perf_counter() + timeout_s
         next_send = 0.0
         while (now := time.perf_counter()) < deadline:
             if now >= next_send:
-                self.send(0.0, False, hello=True)
+                if self.hello is None:
+                    self._seq = (self._seq + 1) % 2**32
+                    self._transmit(self.session.request(self._seq, time.monotonic_ns()))
+                else:
+                    self.send(0.0, False)
                 next_send = now + HANDSHAKE_RESEND_S
             got = self.receive()
             if got is not None:
                 return got
             time.sleep(1e-3)
         host, port = self.address
-        raise RigLinkError(f"the rig at udp://{host}:{port} does not answer (no hello and "
-                           f"sample within {timeout_s:g} s): is its agent running?")
+        what = "no hello" if self.hello is None else "a hello but no sample"
+        refused = self.counters.unauthenticated + self.counters.wrong_session
+        hint = (f"; {refused} datagrams came with another key or session: does the agent "
+                "have this server's rig key?" if refused else ": is its agent running, with "
+                "this server's rig key?")
+        raise RigLinkError(f"the rig at udp://{host}:{port} does not answer ({what} within "
+                           f"{timeout_s:g} s){hint}")

@@ -1,40 +1,59 @@
-"""The rig I/O protocol "qcr1" between the server and a rig agent over UDP, as pure encode/decode.
+"""The rig I/O protocol "qcr2" between the server and a rig agent over UDP, as pure encode/decode.
 
 Sans-I/O like ``server.protocol``: no socket, no clock, no file. ``docs/rig-protocol.md``
 describes the same bytes. One datagram carries one message; little-endian, no padding beyond
-the reserved bytes shown. Every message starts with a 20-byte header::
+the reserved bytes shown. Every message starts with a 28-byte header and ends with a 16-byte
+tag::
 
     offset  size  type    field
-         0     4  ASCII   magic "QCR1"
+         0     4  ASCII   magic "QCR2"
          4     1  uint8   protocol version (VERSION)
-         5     1  uint8   message type: 1 command, 2 sample, 3 hello
+         5     1  uint8   message type: 1 command, 2 sample, 3 hello, 4 hello request
          6     2  uint16  flags (their meaning depends on the type)
          8     4  uint32  sequence number of the sender, +1 per datagram, wraps (seq_newer)
         12     8  uint64  timestamp [ns] of the sender's monotonic clock
+        20     8  uint64  session id (0 in a hello request, never 0 otherwise)
+      …  body …
+     end−16   16          tag = HMAC-SHA256(mac key, every byte before it), first 16 bytes
+
+The mac key of a hello request is derived from the shared key alone, of every other message
+from the shared key and the session's two nonces (server.rigsession, docs/rig-protocol.md
+§Sessions). ``decode`` checks the tag (hmac.compare_digest) under the key its caller picks
+for the message; which session is open and which sequence numbers are new is
+server.rigsession's.
 
 Counts stay counts here: calibration to SI units is the server's rig file (sim.params.Sensors).
 Every malformed datagram or unencodable argument raises RigProtocolError (a ValueError) with
-a message naming the field and the accepted range; nothing else escapes ``decode``.
+a message naming the field and the accepted range; a datagram whose tag does not match raises
+its subclass UnauthenticatedError, one of a session the caller does not know
+UnknownSessionError; nothing else escapes ``decode``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import operator
 import re
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
-MAGIC = b"QCR1"
-VERSION = 1
-HEADER = struct.Struct("<4sBBHIQ")
-"""magic, version, type, flags, sequence number, timestamp_ns."""
-HEADER_SIZE = 20
+MAGIC = b"QCR2"
+VERSION = 2
+HEADER = struct.Struct("<4sBBHIQQ")
+"""magic, version, type, flags, sequence number, timestamp_ns, session id."""
+HEADER_SIZE = 28
+TAG_SIZE = 16
+"""Bytes of HMAC-SHA256 kept as the tag (the first 16 of 32: 128 bits)."""
+NONCE_SIZE = 16
 
 TYPE_COMMAND = 1
 TYPE_SAMPLE = 2
 TYPE_HELLO = 3
+TYPE_HELLO_REQUEST = 4
 
 # Command flags (server -> rig).
 CMD_ENABLE = 1 << 0
@@ -44,9 +63,8 @@ CMD_ESTOP = 1 << 1
 CMD_ROAD = 1 << 2
 """The road field is a setpoint for the rig's road actuator (a virtual rig's road); clear: the
 field is zero and the road is left alone."""
-CMD_HELLO = 1 << 3
-"""Answer with a hello (before the sample): how the server learns the rig's channels."""
-CMD_FLAGS = CMD_ENABLE | CMD_ESTOP | CMD_ROAD | CMD_HELLO
+CMD_FLAGS = CMD_ENABLE | CMD_ESTOP | CMD_ROAD
+"""0x0008 (qcr1's CMD_HELLO) is unused: a hello request (type 4) opens a session."""
 
 # Sample flags (rig -> server).
 ST_WATCHDOG_TRIPPED = 1 << 0
@@ -64,6 +82,7 @@ DUTY_SCALE = 32767
 """duty = duty_counts / DUTY_SCALE; duty_counts in -32767..32767 (-32768 is refused)."""
 WATCHDOG_MS_MIN = 1
 WATCHDOG_MS_MAX = 1000
+"""What a command may ask for; the agent applies at most its own --max-watchdog-ms."""
 MAX_CHANNELS = 64
 CHANNEL_NAME = re.compile(r"[A-Za-z0-9_.\-]{1,32}")
 """A channel name: 1-32 ASCII letters, digits, '_', '.', '-'."""
@@ -83,7 +102,8 @@ SAMPLE_BODY = struct.Struct("<IB3x")
 TRUTH_BODY = struct.Struct("<5d")
 """zsusp [m], vs [m/s], zt [m], vu [m/s], i_coil [A]."""
 HELLO_BODY = struct.Struct("<BBBxd")
-"""agent kind, adc_bits, n_channels, 1 reserved zero byte, adc_range_V; then the names."""
+"""agent kind, adc_bits, n_channels, 1 reserved zero byte, adc_range_V; then the agent nonce
+(NONCE_SIZE bytes), then the names."""
 
 UINT16_MAX = 2**16 - 1
 UINT32_MAX = 2**32 - 1
@@ -93,7 +113,23 @@ INT32_MAX = 2**31 - 1
 
 
 class RigProtocolError(ValueError):
-    """A datagram that breaks qcr1, or an argument that cannot be encoded in it."""
+    """A datagram that breaks qcr2, or an argument that cannot be encoded in it."""
+
+
+class UnauthenticatedError(RigProtocolError):
+    """A well-formed datagram whose tag does not match: another key, or altered bytes."""
+
+
+class UnknownSessionError(RigProtocolError):
+    """A well-formed datagram of a session the receiver has not open (or no longer)."""
+
+
+# --- keys ------------------------------------------------------------------------------------
+
+
+def tag(mac_key: bytes, data: bytes) -> bytes:
+    """The first TAG_SIZE bytes of HMAC-SHA256(mac_key, data)."""
+    return hmac.new(mac_key, data, hashlib.sha256).digest()[:TAG_SIZE]
 
 
 def seq_newer(a: int, b: int) -> bool:
@@ -134,9 +170,15 @@ def _flag(value: Any, name: str) -> bool:
     return value
 
 
-def _check_header(seq: Any, timestamp_ns: Any) -> None:
+def _check_header(seq: Any, timestamp_ns: Any, session: Any) -> None:
     _int(seq, "seq", 0, UINT32_MAX)
     _int(timestamp_ns, "timestamp_ns", 0, UINT64_MAX)
+    _int(session, "session", 1, UINT64_MAX)
+
+
+def _nonce(value: Any, name: str) -> None:
+    if not isinstance(value, bytes) or len(value) != NONCE_SIZE:
+        raise RigProtocolError(f"{name} must be {NONCE_SIZE} bytes, got {value!r}")
 
 
 # --- messages --------------------------------------------------------------------------------
@@ -149,28 +191,26 @@ class Command:
     duty in [−1, 1]: its sign is the MD10C's DIR pin, its magnitude the PWM duty
     (sign-magnitude, coil voltage ≈ duty·V_supply); sent as round(duty·32767).
     road_m: the road displacement zr [m] the rig's road actuator should be at now (None: the
-    rig has none, or it is left alone); sent as float32. hello: the agent answers with a
-    hello first.
+    rig has none, or it is left alone); sent as float32. session: the session's id.
     """
 
     seq: int
     timestamp_ns: int
+    session: int
     duty: float
     enable: bool
     estop: bool
     watchdog_ms: int
     road_m: float | None = None
-    hello: bool = False
 
     def __post_init__(self) -> None:
-        _check_header(self.seq, self.timestamp_ns)
+        _check_header(self.seq, self.timestamp_ns, self.session)
         duty = _float(self.duty, "duty")
         if not -1.0 <= duty <= 1.0:
             raise RigProtocolError(f"duty must be >= -1 and <= 1, got {duty}")
         _flag(self.enable, "enable")
         _flag(self.estop, "estop")
         _int(self.watchdog_ms, "watchdog_ms", WATCHDOG_MS_MIN, WATCHDOG_MS_MAX)
-        _flag(self.hello, "hello")
         if self.road_m is not None:
             road = _float(self.road_m, "road_m")
             if not -ROAD_M_MAX <= road <= ROAD_M_MAX:
@@ -210,6 +250,7 @@ class Sample:
 
     seq: int
     timestamp_ns: int
+    session: int
     command_seq: int
     counts: tuple[int, ...]
     watchdog_tripped: bool = False
@@ -220,7 +261,7 @@ class Sample:
     truth: Truth | None = None
 
     def __post_init__(self) -> None:
-        _check_header(self.seq, self.timestamp_ns)
+        _check_header(self.seq, self.timestamp_ns, self.session)
         _int(self.command_seq, "command_seq", 0, UINT32_MAX)
         if not isinstance(self.counts, tuple):
             raise RigProtocolError(f"counts must be a tuple of ints, got {self.counts!r}")
@@ -238,7 +279,8 @@ class Sample:
 
 @dataclass(frozen=True)
 class Hello:
-    """Rig -> server when the agent starts: what it is and what its channels are.
+    """Rig -> server, the answer to a hello request: what the agent is, its channels, and the
+    agent nonce of the session it offers (``session`` is that session's id).
 
     adc_range_V: the bipolar range ±V of all channels (Sensors.adc_range_V); counts run
     from −2^(adc_bits−1) to 2^(adc_bits−1) − 1.
@@ -246,13 +288,16 @@ class Hello:
 
     seq: int
     timestamp_ns: int
+    session: int
+    nonce: bytes
     agent: str
     channels: tuple[str, ...]
     adc_bits: int
     adc_range_V: float
 
     def __post_init__(self) -> None:
-        _check_header(self.seq, self.timestamp_ns)
+        _check_header(self.seq, self.timestamp_ns, self.session)
+        _nonce(self.nonce, "nonce")
         if self.agent not in AGENT_KINDS:
             raise RigProtocolError(
                 f"agent must be one of {', '.join(AGENT_KINDS)}, got {self.agent!r}"
@@ -279,24 +324,49 @@ class Hello:
             )
 
 
-Message = Command | Sample | Hello
+@dataclass(frozen=True)
+class HelloRequest:
+    """Server -> rig: open a session; ``nonce`` is the server's fresh nonce. Session id 0,
+    tagged under the request key. The agent answers with a Hello and drives nothing."""
+
+    seq: int
+    timestamp_ns: int
+    nonce: bytes
+
+    def __post_init__(self) -> None:
+        _int(self.seq, "seq", 0, UINT32_MAX)
+        _int(self.timestamp_ns, "timestamp_ns", 0, UINT64_MAX)
+        _nonce(self.nonce, "nonce")
+
+    session = 0
+
+
+Message = Command | Sample | Hello | HelloRequest
+KeyOf = Callable[[Message], bytes | None]
+"""Picks the mac key of a decoded (not yet authenticated) message; None: its session is not
+open here."""
 
 
 # --- encode ----------------------------------------------------------------------------------
 
 
-def encode(message: Message) -> bytes:
-    """The datagram of ``message`` (already validated when it was built)."""
+def encode(message: Message, mac_key: bytes) -> bytes:
+    """The datagram of ``message`` (already validated when it was built), tagged under
+    ``mac_key`` (the request key for a HelloRequest, the session key otherwise)."""
+    body = _body(message)
+    return body + tag(mac_key, body)
+
+
+def _body(message: Message) -> bytes:
     if isinstance(message, Command):
         flags = (
             (CMD_ENABLE if message.enable else 0)
             | (CMD_ESTOP if message.estop else 0)
             | (CMD_ROAD if message.road_m is not None else 0)
-            | (CMD_HELLO if message.hello else 0)
         )
-        head = HEADER.pack(MAGIC, VERSION, TYPE_COMMAND, flags, message.seq, message.timestamp_ns)
         road = 0.0 if message.road_m is None else message.road_m
-        return head + COMMAND_BODY.pack(message.duty_counts, message.watchdog_ms, road)
+        return (_head(TYPE_COMMAND, flags, message)
+                + COMMAND_BODY.pack(message.duty_counts, message.watchdog_ms, road))
     if isinstance(message, Sample):
         flags = (
             (ST_WATCHDOG_TRIPPED if message.watchdog_tripped else 0)
@@ -308,7 +378,7 @@ def encode(message: Message) -> bytes:
         )
         n = len(message.counts)
         out = (
-            HEADER.pack(MAGIC, VERSION, TYPE_SAMPLE, flags, message.seq, message.timestamp_ns)
+            _head(TYPE_SAMPLE, flags, message)
             + SAMPLE_BODY.pack(message.command_seq, n)
             + struct.pack(f"<{n}i", *message.counts)
         )
@@ -317,7 +387,6 @@ def encode(message: Message) -> bytes:
             out += TRUTH_BODY.pack(t.zsusp, t.vs, t.zt, t.vu, t.i_coil)
         return out
     if isinstance(message, Hello):
-        head = HEADER.pack(MAGIC, VERSION, TYPE_HELLO, 0, message.seq, message.timestamp_ns)
         body = HELLO_BODY.pack(
             AGENT_KINDS.index(message.agent) + 1,
             message.adc_bits,
@@ -325,15 +394,28 @@ def encode(message: Message) -> bytes:
             message.adc_range_V,
         )
         names = b"".join(bytes([len(n)]) + n.encode("ascii") for n in message.channels)
-        return head + body + names
-    raise RigProtocolError(f"not a qcr1 message: {type(message).__name__}")
+        return _head(TYPE_HELLO, 0, message) + body + message.nonce + names
+    if isinstance(message, HelloRequest):
+        return _head(TYPE_HELLO_REQUEST, 0, message) + message.nonce
+    raise RigProtocolError(f"not a qcr2 message: {type(message).__name__}")
+
+
+def _head(kind: int, flags: int, message: Message) -> bytes:
+    return HEADER.pack(MAGIC, VERSION, kind, flags, message.seq, message.timestamp_ns,
+                       message.session)
 
 
 # --- decode ----------------------------------------------------------------------------------
 
 
-def decode(data: bytes | bytearray | memoryview) -> Message:
-    """The message in one datagram; RigProtocolError for anything that is not exactly one."""
+def decode(data: bytes | bytearray | memoryview, key_of: bytes | KeyOf) -> Message:
+    """The authenticated message in one datagram.
+
+    ``key_of``: the mac key, or a function picking it from the decoded message (its type,
+    session id, nonce). RigProtocolError for anything that is not exactly one well-formed
+    message; UnknownSessionError when key_of gives None; UnauthenticatedError when the tag
+    does not match (compared with hmac.compare_digest).
+    """
     if isinstance(data, bytearray | memoryview):
         try:
             data = bytes(memoryview(data).cast("B"))
@@ -341,32 +423,48 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
             raise RigProtocolError(f"a datagram must be a contiguous byte buffer: {exc}") from None
     if not isinstance(data, bytes):
         raise RigProtocolError(f"a datagram must be bytes, got {type(data).__name__}")
-    if len(data) < HEADER_SIZE:
+    if len(data) < HEADER_SIZE + TAG_SIZE:
         raise RigProtocolError(
-            f"datagram too short: {len(data)} bytes, the header alone is {HEADER_SIZE}"
+            f"datagram too short: {len(data)} bytes, the header and tag alone are "
+            f"{HEADER_SIZE + TAG_SIZE}"
         )
-    magic, version, kind, flags, seq, stamp = HEADER.unpack_from(data)
+    magic, version, kind, flags, seq, stamp, session = HEADER.unpack_from(data)
     if magic != MAGIC:
-        raise RigProtocolError(f"wrong magic: expected {MAGIC!r}, got {magic!r}")
+        old = " (qcr1, protocol version 1: update the agent or the server)" * (magic == b"QCR1")
+        raise RigProtocolError(f"wrong magic: expected {MAGIC!r}, got {magic!r}{old}")
     if version != VERSION:
         raise RigProtocolError(
             f"unsupported protocol version {version}, this side speaks {VERSION}"
         )
+    body = data[:-TAG_SIZE]
+    message: Message
     if kind == TYPE_COMMAND:
-        return _decode_command(data, flags, seq, stamp)
-    if kind == TYPE_SAMPLE:
-        return _decode_sample(data, flags, seq, stamp)
-    if kind == TYPE_HELLO:
-        return _decode_hello(data, flags, seq, stamp)
-    raise RigProtocolError(
-        f"unknown message type {kind}: expected {TYPE_COMMAND} (command), "
-        f"{TYPE_SAMPLE} (sample) or {TYPE_HELLO} (hello)"
-    )
+        message = _decode_command(body, flags, seq, stamp, session)
+    elif kind == TYPE_SAMPLE:
+        message = _decode_sample(body, flags, seq, stamp, session)
+    elif kind == TYPE_HELLO:
+        message = _decode_hello(body, flags, seq, stamp, session)
+    elif kind == TYPE_HELLO_REQUEST:
+        message = _decode_request(body, flags, seq, stamp, session)
+    else:
+        raise RigProtocolError(
+            f"unknown message type {kind}: expected {TYPE_COMMAND} (command), "
+            f"{TYPE_SAMPLE} (sample), {TYPE_HELLO} (hello) or {TYPE_HELLO_REQUEST} "
+            "(hello request)"
+        )
+    mac_key = key_of if isinstance(key_of, bytes) else key_of(message)
+    if mac_key is None:
+        raise UnknownSessionError(f"session 0x{session:016x} is not open here")
+    if not hmac.compare_digest(tag(mac_key, body), data[-TAG_SIZE:]):
+        raise UnauthenticatedError(
+            "the tag does not match: another key, or bytes altered on the way")
+    return message
 
 
-def _length(data: bytes, expected: int, what: str) -> None:
-    if len(data) != expected:
-        raise RigProtocolError(f"{what} must be {expected} bytes, got {len(data)}")
+def _length(body: bytes, expected: int, what: str) -> None:
+    if len(body) != expected:
+        raise RigProtocolError(
+            f"{what} must be {expected + TAG_SIZE} bytes, got {len(body) + TAG_SIZE}")
 
 
 def _no_unknown_flags(flags: int, known: int, what: str) -> None:
@@ -376,7 +474,7 @@ def _no_unknown_flags(flags: int, known: int, what: str) -> None:
         )
 
 
-def _decode_command(data: bytes, flags: int, seq: int, stamp: int) -> Command:
+def _decode_command(data: bytes, flags: int, seq: int, stamp: int, session: int) -> Command:
     _length(data, HEADER_SIZE + COMMAND_BODY.size, "a command")
     _no_unknown_flags(flags, CMD_FLAGS, "a command")
     counts, watchdog_ms, road = COMMAND_BODY.unpack_from(data, HEADER_SIZE)
@@ -387,24 +485,25 @@ def _decode_command(data: bytes, flags: int, seq: int, stamp: int) -> Command:
     return Command(
         seq=seq,
         timestamp_ns=stamp,
+        session=session,
         duty=counts / DUTY_SCALE,
         enable=bool(flags & CMD_ENABLE),
         estop=bool(flags & CMD_ESTOP),
         watchdog_ms=watchdog_ms,
         road_m=road if flags & CMD_ROAD else None,
-        hello=bool(flags & CMD_HELLO),
     )
 
 
-def _decode_sample(data: bytes, flags: int, seq: int, stamp: int) -> Sample:
+def _decode_sample(data: bytes, flags: int, seq: int, stamp: int, session: int) -> Sample:
     _no_unknown_flags(flags, ST_FLAGS, "a sample")
     if len(data) < HEADER_SIZE + SAMPLE_BODY.size:
         raise RigProtocolError(
-            f"a sample must be at least {HEADER_SIZE + SAMPLE_BODY.size} bytes, got {len(data)}"
+            f"a sample must be at least {HEADER_SIZE + SAMPLE_BODY.size + TAG_SIZE} bytes, "
+            f"got {len(data) + TAG_SIZE}"
         )
     command_seq, n = SAMPLE_BODY.unpack_from(data, HEADER_SIZE)
     if data[HEADER_SIZE + 5 : HEADER_SIZE + 8] != b"\x00\x00\x00":
-        raise RigProtocolError("a sample's reserved bytes 25-27 must be zero")
+        raise RigProtocolError("a sample's reserved bytes 33-35 must be zero")
     if not 1 <= n <= MAX_CHANNELS:
         raise RigProtocolError(f"n_channels must be 1 to {MAX_CHANNELS}, got {n}")
     start = HEADER_SIZE + SAMPLE_BODY.size
@@ -416,6 +515,7 @@ def _decode_sample(data: bytes, flags: int, seq: int, stamp: int) -> Sample:
     return Sample(
         seq=seq,
         timestamp_ns=stamp,
+        session=session,
         command_seq=command_seq,
         counts=counts,
         watchdog_tripped=bool(flags & ST_WATCHDOG_TRIPPED),
@@ -427,18 +527,19 @@ def _decode_sample(data: bytes, flags: int, seq: int, stamp: int) -> Sample:
     )
 
 
-def _decode_hello(data: bytes, flags: int, seq: int, stamp: int) -> Hello:
+def _decode_hello(data: bytes, flags: int, seq: int, stamp: int, session: int) -> Hello:
     _no_unknown_flags(flags, 0, "a hello")
-    if len(data) < HEADER_SIZE + HELLO_BODY.size:
+    fixed = HEADER_SIZE + HELLO_BODY.size + NONCE_SIZE
+    if len(data) < fixed:
         raise RigProtocolError(
-            f"a hello must be at least {HEADER_SIZE + HELLO_BODY.size} bytes, got {len(data)}"
+            f"a hello must be at least {fixed + TAG_SIZE} bytes, got {len(data) + TAG_SIZE}"
         )
     agent, bits, n, volts = HELLO_BODY.unpack_from(data, HEADER_SIZE)
     if data[HEADER_SIZE + 3] != 0:
-        raise RigProtocolError("a hello's reserved byte 23 must be zero")
+        raise RigProtocolError("a hello's reserved byte 31 must be zero")
     if not 1 <= agent <= len(AGENT_KINDS):
         raise RigProtocolError(f"agent kind must be 1 (virtual) or 2 (sysfs), got {agent}")
-    pos = HEADER_SIZE + HELLO_BODY.size
+    pos = fixed
     names: list[str] = []
     for i in range(n):
         if pos >= len(data):
@@ -453,8 +554,19 @@ def _decode_hello(data: bytes, flags: int, seq: int, stamp: int) -> Hello:
     return Hello(
         seq=seq,
         timestamp_ns=stamp,
+        session=session,
+        nonce=data[fixed - NONCE_SIZE : fixed],
         agent=AGENT_KINDS[agent - 1],
         channels=tuple(names),
         adc_bits=bits,
         adc_range_V=volts,
     )
+
+
+def _decode_request(data: bytes, flags: int, seq: int, stamp: int,
+                    session: int) -> HelloRequest:
+    _length(data, HEADER_SIZE + NONCE_SIZE, "a hello request")
+    _no_unknown_flags(flags, 0, "a hello request")
+    if session != 0:
+        raise RigProtocolError(f"a hello request's session must be 0, got {session}")
+    return HelloRequest(seq=seq, timestamp_ns=stamp, nonce=data[HEADER_SIZE:])

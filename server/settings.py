@@ -1,7 +1,8 @@
 """Every setting of the rig server, in one class (environment prefix QUARTERCAR_).
 
     QUARTERCAR_HOST=127.0.0.1  QUARTERCAR_PORT=8000  QUARTERCAR_DATA=./data
-    QUARTERCAR_RIG=sim  QUARTERCAR_RIG_FILE=rig.toml  QUARTERCAR_TOKEN=…
+    QUARTERCAR_RIG=sim  QUARTERCAR_RIG_FILE=rig.toml  QUARTERCAR_RIG_KEY_FILE=rig.key
+    QUARTERCAR_TOKEN=…
 
 The server binds 127.0.0.1 by default and refuses any other address unless an operator token
 is set (SPEC 10): a rig on a network must not take commands from anyone who can reach it.
@@ -37,6 +38,9 @@ class Settings(BaseSettings):
     data: Path = Field(Path("data"), description="data folder: the SQLite run store")
     rig: str = Field("sim", description="'sim' (the simulator) or udp://HOST:PORT")
     rig_file: Path | None = Field(None, description="TOML rig file overriding parameters")
+    rig_key_file: Path | None = Field(
+        None, description="the rig key shared with the agent (unset: the default key file, "
+        "made on first use, server.rigkey)")
     token: str | None = Field(None, min_length=16,
                               description="operator token; required off loopback")
     pace: Literal["realtime", "fast"] = Field("realtime", description="default pace of runs")

@@ -212,9 +212,13 @@ class LoopWorker:
     """The handle of the loop process. Thread-safe; `estop` never waits for anything."""
 
     def __init__(self, rig: RigConfig, *, frame_interval_s: float = 0.025,
-                 realtime_priority: bool = True, rig_url: str | None = None) -> None:
+                 realtime_priority: bool = True, rig_url: str | None = None,
+                 rig_key: bytes | None = None) -> None:
         self.rig = rig
         self.rig_url = rig_url  # None: the simulator; udp://HOST:PORT: a network rig
+        if rig_url is not None and rig_key is None:
+            raise ValueError("a network rig needs its rig key (server.rigkey)")
+        self.rig_key = rig_key  # the link's shared key (docs/rig-protocol.md §Key)
         self.realtime_priority = realtime_priority
         self.frame_interval_s = validate.number("frame_interval_s", frame_interval_s, 1e-3, 1.0)
         ctx = multiprocessing.get_context("spawn")
@@ -257,7 +261,8 @@ class LoopWorker:
         process = self._ctx.Process(
             target=_loop_main, name="quartercar-loop", daemon=True,
             args=(cmd_read, data_write, reply_write, self._estop, self._running, self.rig,
-                  self.rig_url, self.frame_interval_s, self.realtime_priority, os.getpid()),
+                  (self.rig_url, self.rig_key), self.frame_interval_s, self.realtime_priority,
+                  os.getpid()),
         )
         process.start()
         for end in (cmd_read, data_write, reply_write):
@@ -439,11 +444,11 @@ class _ParentGoneError(Exception):
 
 
 def _loop_main(cmd: Connection, data: Connection, replies: Connection, estop: Any,
-               running: Any, rig: RigConfig, rig_url: str | None, frame_interval_s: float,
-               priority: bool, parent_pid: int) -> None:
+               running: Any, rig: RigConfig, rig_link: tuple[str | None, bytes | None],
+               frame_interval_s: float, priority: bool, parent_pid: int) -> None:
     """Entry point of the loop process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the web process's to handle
-    loop = _Loop(cmd, Outbox(data), Outbox(replies), estop, running, rig, rig_url,
+    loop = _Loop(cmd, Outbox(data), Outbox(replies), estop, running, rig, rig_link,
                  frame_interval_s, priority, parent_pid)
     with contextlib.suppress(_ParentGoneError, BrokenPipeError):
         loop.serve()
@@ -461,11 +466,12 @@ def _wait_until(due: float) -> float:
 
 class _Loop:
     def __init__(self, cmd: Connection, out: Outbox, replies: Outbox, estop: Any,
-                 running: Any, rig: RigConfig, rig_url: str | None, frame_interval_s: float,
-                 priority: bool, parent_pid: int) -> None:
+                 running: Any, rig: RigConfig, rig_link: tuple[str | None, bytes | None],
+                 frame_interval_s: float, priority: bool, parent_pid: int) -> None:
         self.cmd, self.out, self.replies = cmd, out, replies
         self.estop, self.running, self.rig = estop, running, rig
-        self.rig_url = rig_url  # None: the simulator; udp://HOST:PORT: a network rig
+        # rig_url None: the simulator; udp://HOST:PORT: a network rig, with its key
+        self.rig_url, self.rig_key = rig_link
         self.frame_interval_s = frame_interval_s
         self.priority = priority
         self.parent_pid = parent_pid
@@ -569,8 +575,9 @@ class _Loop:
             raise ParameterError("pace", "a network rig runs in real time: use realtime")
         check_rig_scenario(scenario)
         host, port = parse_rig_url(self.rig_url)
+        assert self.rig_key is not None  # LoopWorker refuses a network rig without its key
         link = RigLink(host, port, Calibration.of(self.rig.sensors),
-                       round(self.rig.link.agent_watchdog_ms))
+                       round(self.rig.link.agent_watchdog_ms), self.rig_key)
         try:
             return NetworkRun(scenario, self.rig, link)
         except BaseException:

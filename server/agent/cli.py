@@ -1,13 +1,15 @@
-"""`quartercar agent`: a rig agent speaking qcr1 on UDP (docs/agents.md).
+"""`quartercar agent`: a rig agent speaking qcr2 on UDP (docs/agents.md).
 
     quartercar agent (--virtual | --sysfs BOARD.toml) [--host 127.0.0.1] [--port 9100]
+                     [--key FILE] [--max-watchdog-ms 100]
                      [--rig-file FILE.toml] [--seed 0] [--no-truth]
                      [--drop F] [--delay-ms M] [--stall-after S --stall-ms M]
 
 server.cli registers it (add_agent_parser) and is its error boundary: a bad option, an
 unreadable file or a port in use ends with exit code 2 and one line naming the option and
-the accepted range. Everything is checked before the backend is built, and the backend
-before the port is bound.
+the accepted range. Everything is checked before the backend is built (the rig key read, or
+made at its default place on first use: server.rigkey), and the backend before the port is
+bound.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from server.agent.core import Backend, Faults, run_agent
+from server import rigkey
+from server.agent.core import MAX_WATCHDOG_MS, Backend, Faults, run_agent
 from server.cli import load_rig_file, number_or_text
 from sim import validate
 from sim.errors import ParameterError
@@ -41,6 +44,13 @@ def add_agent_parser(add: AddCommand) -> argparse.ArgumentParser:
                        help=f"address to listen on ({DEFAULT_HOST})")
     agent.add_argument("--port", default=str(DEFAULT_PORT),
                        help=f"UDP port, 1-65535 ({DEFAULT_PORT})")
+    agent.add_argument("--key", metavar="FILE",
+                       help="the rig key shared with the server (default: "
+                       "$XDG_CONFIG_HOME/quartercar/rig.key or ~/.config/quartercar/rig.key, "
+                       "made on first use)")
+    agent.add_argument("--max-watchdog-ms", default=str(MAX_WATCHDOG_MS), metavar="MS",
+                       help="the longest watchdog a command may set, 1-1000: a command "
+                       f"asking for more gets this ({MAX_WATCHDOG_MS})")
     agent.add_argument("--rig-file", metavar="FILE.toml",
                        help="virtual rig parameters: sections [rig], [actuator], [sensors], "
                        "[limits]")
@@ -85,7 +95,15 @@ def _backend(args: argparse.Namespace, seed: int) -> Backend:
 def cmd_agent(args: argparse.Namespace) -> int:
     """Check the options, build the backend, serve until SIGTERM or SIGINT (exit 0)."""
     port = validate.integer("port", number_or_text(args.port), 1, 65535)
+    max_watchdog_ms = validate.integer("max_watchdog_ms", number_or_text(args.max_watchdog_ms),
+                                       1, 1000)
     faults = faults_of(args)
+    try:
+        key = rigkey.load(args.key, on_create=lambda path: print(
+            f"quartercar: made a new rig key in {path} (copy it to the server's machine "
+            "if the server runs elsewhere)", file=sys.stderr, flush=True))
+    except rigkey.RigKeyError as exc:
+        raise ParameterError("key", str(exc)) from exc
     backend = _backend(args, faults.seed)
-    return run_agent(backend, args.host, port, faults=faults, log=sys.stdout,
-                     realtime=not args.normal_priority)
+    return run_agent(backend, args.host, port, key=key, faults=faults, log=sys.stdout,
+                     realtime=not args.normal_priority, max_watchdog_ms=max_watchdog_ms)

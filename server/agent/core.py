@@ -1,15 +1,19 @@
-"""The rig agent's loop: qcr1 commands in, one sample out per valid command, and its safety.
+"""The rig agent's loop: qcr2 commands in, one sample out per valid command, and its safety.
 
 The server owns the clock (docs/rig-protocol.md): one Command per control tick, answered by
-one Sample (a Hello first for CMD_HELLO or a new server address). The agent sleeps in
-select() until a datagram or a timer (watchdog, delayed send, injected stall) is due. A
-Backend does the I/O; one clock everywhere, time.monotonic_ns() (now_s [s] for the backend).
+one Sample; a hello request is answered with a Hello offering a session. The agent drives
+for one authenticated session only (server.rigsession.AgentSessions decides what a datagram
+is). It sleeps in select() until a datagram or a timer (watchdog, delayed send, injected
+stall) is due. A Backend does the I/O; one clock everywhere, time.monotonic_ns() (now_s [s]
+for the backend).
 
-Safety (docs/agents.md): CMD_ESTOP and a reading's limit_tripped cut the driver (the limit
-latches until a command with CMD_ENABLE clear finds it clear); the watchdog, armed by every
-command that leaves the driver enabled, cuts it watchdog_ms after the last valid command and
-the answer to the next one carries ST_WATCHDOG_TRIPPED. Garbage and old commands are counted
-and ignored: no answer, no watchdog feed. The log: one JSON object per line per state change.
+Safety (docs/agents.md, docs/safety.md): CMD_ESTOP and a reading's limit_tripped cut the
+driver (the limit latches until a command with CMD_ENABLE clear finds it clear); the
+watchdog, armed by every command that leaves the driver enabled, cuts it min(watchdog_ms,
+max_watchdog_ms) after the last valid command and the answer to the next one carries
+ST_WATCHDOG_TRIPPED. Refused datagrams (garbage, unauthenticated, of another session, old)
+are counted and ignored: no answer, no watchdog feed, no effect on the backend. The log: one
+JSON object per line per state change.
 """
 
 from __future__ import annotations
@@ -29,32 +33,25 @@ from typing import IO, Any, Protocol
 import numpy as np
 
 from server.realtime import set_realtime_priority
-from server.rigprotocol import (
-    Command,
-    Hello,
-    Message,
-    RigProtocolError,
-    Sample,
-    Truth,
-    decode,
-    encode,
-    seq_newer,
-)
+from server.rigprotocol import WATCHDOG_MS_MAX, Command, Hello, RigProtocolError, Sample, Truth
+from server.rigsession import AgentSessions, Offered, Refused
 from sim import validate
 from sim.errors import ParameterError
 
 IDLE_POLL_S = 0.05
 """Longest sleep [s] with no timer due: how soon a signal or stop_event is noticed."""
 RECV_BYTES = 2048
-"""Receive buffer per datagram [bytes]: a command is 28; anything longer is garbage anyway."""
+"""Receive buffer per datagram [bytes]: a command is 52; anything longer is garbage anyway."""
+MAX_WATCHDOG_MS = 100
+"""The agent's default cap on the watchdog a command may ask for [ms] (--max-watchdog-ms)."""
 BATCH = 64
 """Datagrams handled per wake-up before the timers are looked at again."""
 DELAY_MS_MAX = 1000.0
 STALL_AFTER_S_MAX = 86400.0
 STALL_MS_MAX = 10000.0
 SEED_MAX = 2**63 - 1
-LOG_STATES = ("listening", "commanding", "idle", "estop", "limit_trip", "watchdog_trip", "stall",
-              "stopped")
+LOG_STATES = ("listening", "session", "commanding", "idle", "estop", "limit_trip",
+              "watchdog_trip", "stall", "stopped")
 """Every "state" of the JSON log (docs/agents.md describes each one's fields)."""
 NS_PER_S = 1_000_000_000
 NS_PER_MS = 1_000_000
@@ -143,9 +140,14 @@ class Counters:
     """Samples sent (or queued, with delay_ms)."""
     hellos: int = 0
     garbage: int = 0
-    """Datagrams that are not a valid qcr1 command."""
+    """Datagrams that are not a well-formed qcr2 command or hello request."""
+    unauthenticated: int = 0
+    """Well-formed datagrams whose tag does not match (another key, altered bytes)."""
+    wrong_session: int = 0
+    """Commands of a session that is neither open nor offered (a foreign or ended one)."""
     old: int = 0
-    """Commands not newer than the newest applied one (late, duplicated)."""
+    """Commands of the open session not newer than its newest one (late, duplicated,
+    replayed)."""
     dropped_in: int = 0
     dropped_out: int = 0
     stalled: int = 0
@@ -171,9 +173,13 @@ def bind_udp(host: str, port: int) -> socket.socket:
     return sock
 
 
-def run_agent(backend: Backend, host: str, port: int, *, faults: Faults, log: IO[str],
-              stop_event: threading.Event | None = None, realtime: bool = False) -> int:
-    """Serve qcr1 on UDP (host, port) until SIGTERM, SIGINT or stop_event; 0 when stopped.
+def run_agent(backend: Backend, host: str, port: int, *, key: bytes, faults: Faults,
+              log: IO[str], stop_event: threading.Event | None = None, realtime: bool = False,
+              max_watchdog_ms: int = MAX_WATCHDOG_MS) -> int:
+    """Serve qcr2 on UDP (host, port) until SIGTERM, SIGINT or stop_event; 0 when stopped.
+
+    ``key``: the shared rig key (server.rigkey), 32 bytes. ``max_watchdog_ms``: the longest
+    watchdog a command may set, 1-1000 (a command asking for more gets this).
 
     Takes ownership of ``backend``: it is closed (duty 0, driver disabled) whatever ends the
     loop. Signal handlers are installed only when called from the main thread. A port that
@@ -184,13 +190,16 @@ def run_agent(backend: Backend, host: str, port: int, *, faults: Faults, log: IO
     0.3 % with it); the listening line says whether it got it.
     """
     try:
+        max_watchdog_ms = validate.integer("max_watchdog_ms", max_watchdog_ms, 1,
+                                           WATCHDOG_MS_MAX)
+        sessions = AgentSessions(key)
         sock = bind_udp(host, port)
     except BaseException:
         backend.close()
         raise
     previous: dict[signal.Signals, Any] = {}
     try:
-        agent = _Agent(backend, sock, faults, log)
+        agent = _Agent(backend, sock, faults, log, sessions, max_watchdog_ms)
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 previous[sig] = signal.signal(sig, agent.on_signal)
@@ -220,7 +229,7 @@ class _Agent:
     """The state of one agent; run() is its loop (module doc)."""
 
     def __init__(self, backend: Backend, sock: socket.socket, faults: Faults,
-                 log: IO[str]) -> None:
+                 log: IO[str], sessions: AgentSessions, max_watchdog_ms: int) -> None:
         self._backend = backend
         self._sock = sock
         self._faults = faults
@@ -234,8 +243,9 @@ class _Agent:
         self._queue: list[tuple[int, int, bytes, Any]] = []  # (due, order, datagram, peer)
         self._queued = 0
         self._seq = 0
+        self._sessions = sessions
+        self._max_watchdog_ms = max_watchdog_ms
         self._peer: Any = None
-        self._newest: int | None = None
         self._mode = "listening"
         self._estopped = False
         self._limit_latched = False
@@ -250,7 +260,7 @@ class _Agent:
         self._stall_ns = 0 if faults.stall_ms is None else round(faults.stall_ms * NS_PER_MS)
         self._stop_reason: str | None = None
         try:  # what the backend declares, checked once: a bad description fails here
-            self._hello(0, 0)
+            self._hello(0, 0, 1, bytes(16))
         except RigProtocolError as exc:
             raise ParameterError(f"{backend.kind}_backend", str(exc)) from exc
 
@@ -266,7 +276,8 @@ class _Agent:
         b = self._backend
         self._log("listening", host=host, port=self._sock.getsockname()[1], agent=b.kind,
                   channels=list(b.channels), adc_bits=b.adc_bits, adc_range_V=b.adc_range_V,
-                  faults=asdict(self._faults), realtime_priority=realtime)
+                  faults=asdict(self._faults), realtime_priority=realtime,
+                  max_watchdog_ms=self._max_watchdog_ms)
 
     def log_stopped(self, reason: str) -> None:
         self._log("stopped", reason=reason, unsent=len(self._queue),
@@ -317,23 +328,23 @@ class _Agent:
         if self._rng_in is not None and self._rng_in.random() < self._faults.drop:
             self.counters.dropped_in += 1
             return
-        try:
-            command = decode(data)
-        except RigProtocolError:
-            self.counters.garbage += 1
+        decision = self._sessions.receive(data, now)
+        if isinstance(decision, Refused):  # no answer, no watchdog feed, no actuation
+            name = decision.reason
+            setattr(self.counters, name, getattr(self.counters, name) + 1)
             return
-        if not isinstance(command, Command):
-            self.counters.garbage += 1
+        if isinstance(decision, Offered):  # the session opens with its first command
+            self._send(self._hello(self._next_seq(), _clock(), decision.session, decision.nonce),
+                       peer)
             return
-        new_peer = peer != self._peer
-        hello = command.hello or new_peer  # either resets the newest sequence number
-        if not hello and self._newest is not None and not seq_newer(command.seq, self._newest):
-            self.counters.old += 1
-            return
-        self._peer, self._newest = peer, command.seq
-        self._apply(command, peer, now, hello=hello, new_peer=new_peer)
+        self._peer = peer
+        if decision.opened is not None:
+            self._log("session", t_ns=now, peer=_peer_name(peer),
+                      session=f"{decision.opened:016x}", command_seq=decision.command.seq,
+                      replaced=None if decision.replaced is None else f"{decision.replaced:016x}")
+        self._apply(decision.command, peer, now, new_session=decision.opened is not None)
 
-    def _apply(self, cmd: Command, peer: Any, now: int, *, hello: bool, new_peer: bool) -> None:
+    def _apply(self, cmd: Command, peer: Any, now: int, *, new_session: bool) -> None:
         """Drive the backend as the command says, read it, answer (module doc, safety)."""
         self.counters.commands += 1
         self._last_valid = now
@@ -344,8 +355,8 @@ class _Agent:
         run = cmd.enable and not cmd.estop and not self._limit_latched
         self._backend.actuate(now_s, cmd.duty if run else 0.0, run, cmd.road_m)
         self._driver_enabled = run
-        self._deadline = now + cmd.watchdog_ms * NS_PER_MS if run else None
-        self._watchdog_ms = cmd.watchdog_ms
+        self._watchdog_ms = min(cmd.watchdog_ms, self._max_watchdog_ms)  # the agent's cap
+        self._deadline = now + self._watchdog_ms * NS_PER_MS if run else None
         self._estopped = cmd.estop
         reading = self._backend.read(now_s)
         stamp = _clock()
@@ -359,7 +370,7 @@ class _Agent:
             self._limit_latched = False  # acknowledged by an enable-clear command, and clear
         mode = ("estop" if cmd.estop else "limit_trip" if self._limit_latched
                 else "commanding" if run else "idle")
-        changed = mode != self._mode or (mode == "commanding" and new_peer)
+        changed = mode != self._mode or (mode == "commanding" and new_session)
         self._mode = mode
         if tripped_now:
             self._log("limit_trip", t_ns=now, duty=0, peer=_peer_name(peer),
@@ -367,10 +378,8 @@ class _Agent:
                       backend_error=self._backend_error())
         if changed and not (tripped_now and mode == "limit_trip"):
             self._log(mode, t_ns=now, peer=_peer_name(peer), command_seq=cmd.seq)
-        if hello:
-            self._send(self._hello(self._next_seq(), stamp), peer)
         self._send(Sample(
-            seq=self._next_seq(), timestamp_ns=stamp, command_seq=cmd.seq,
+            seq=self._next_seq(), timestamp_ns=stamp, session=cmd.session, command_seq=cmd.seq,
             counts=reading.counts, watchdog_tripped=self._trip_to_report,
             limit_tripped=self._limit_latched or reading.limit_tripped,
             estopped=self._estopped, driver_enabled=self._driver_enabled,
@@ -413,17 +422,17 @@ class _Agent:
 
     # --- send ---------------------------------------------------------------------------
 
-    def _hello(self, seq: int, stamp: int) -> Hello:
+    def _hello(self, seq: int, stamp: int, session: int, nonce: bytes) -> Hello:
         b = self._backend
-        return Hello(seq=seq, timestamp_ns=stamp, agent=b.kind, channels=tuple(b.channels),
-                     adc_bits=b.adc_bits, adc_range_V=b.adc_range_V)
+        return Hello(seq=seq, timestamp_ns=stamp, session=session, nonce=nonce, agent=b.kind,
+                     channels=tuple(b.channels), adc_bits=b.adc_bits, adc_range_V=b.adc_range_V)
 
     def _next_seq(self) -> int:
         seq = self._seq
         self._seq = (seq + 1) % _SEQ_MOD
         return seq
 
-    def _send(self, message: Message, peer: Any) -> None:
+    def _send(self, message: Sample | Hello, peer: Any) -> None:
         """Through the fault injection: maybe dropped, maybe queued for later, else sent."""
         if self._rng_out is not None and self._rng_out.random() < self._faults.drop:
             self.counters.dropped_out += 1
@@ -432,7 +441,7 @@ class _Agent:
             self.counters.samples += 1
         else:
             self.counters.hellos += 1
-        data = encode(message)
+        data = self._sessions.seal(message)
         if self._delay_ns == 0:
             self._sendto(data, peer)
             return
