@@ -39,7 +39,7 @@ MAX_OFFERS = 4
 """Sessions an agent offers and keeps waiting for their first command; a fifth drops the
 oldest."""
 OFFER_TTL_NS = 10_000_000_000
-"""How long an offer waits for its first command [ns]."""
+"""How long an offer waits for its first command [ns] after the last request for it."""
 
 
 def _hmac(key: bytes, data: bytes) -> bytes:
@@ -247,8 +247,9 @@ class AgentSessions:
         return Accepted(message, opened=offer.id, replaced=replaced)
 
     def _offer(self, server_nonce: bytes, now_ns: int) -> Offered:
-        if server_nonce in self._offers:  # a resent request: the same offer again
-            _, agent_nonce, offer = self._offers[server_nonce]
+        if server_nonce in self._offers:  # a resent request: the same offer again, waiting
+            _, agent_nonce, offer = self._offers.pop(server_nonce)  # anew from now
+            self._offers[server_nonce] = (now_ns, agent_nonce, offer)
             return Offered(offer.id, agent_nonce)
         agent_nonce = self._random(rp.NONCE_SIZE)
         key = session_key(self._key, server_nonce, agent_nonce)

@@ -10,6 +10,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +20,15 @@ import httpx2 as httpx
 from websockets.sync.client import ClientConnection, connect
 
 ROOT = Path(__file__).resolve().parents[1]
+_CONFIG_HOME: list[str] = []
+
+
+def child_environment() -> dict[str, str]:
+    """os.environ with XDG_CONFIG_HOME in a temporary folder of this test session: a process
+    started with it never reads or makes the rig key in the home folder (server.rigkey)."""
+    if not _CONFIG_HOME:
+        _CONFIG_HOME.append(tempfile.mkdtemp(prefix="quartercar-config-"))
+    return {**os.environ, "XDG_CONFIG_HOME": _CONFIG_HOME[0]}
 
 
 def free_port() -> int:
@@ -32,22 +42,26 @@ class Server:
     the same port and folder."""
 
     def __init__(self, data: Path, port: int | None = None, token: str | None = None,
-                 rig: str | None = None) -> None:
+                 rig: str | None = None, rig_key: Path | None = None) -> None:
+        if rig is not None and rig_key is None:
+            raise ValueError("a network rig needs rig_key, the agent's key file (tests never "
+                             "use the rig key of the home folder)")
         self.data = data
         self.token = token
         self.rig = rig
+        self.rig_key = rig_key
         self.port = port if port is not None else free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[str] | None = None
 
     def start(self, timeout_s: float = 90.0) -> None:
         token = ["--token", self.token] if self.token else []
-        rig = ["--rig", self.rig] if self.rig else []
+        rig = ["--rig", self.rig, "--rig-key", str(self.rig_key)] if self.rig else []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
              "--data", str(self.data), *token, *rig],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            start_new_session=True)
+            start_new_session=True, env=child_environment())
         deadline = time.monotonic() + timeout_s  # the first start may compile the simulator
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -101,9 +115,10 @@ class Server:
 
 
 @contextlib.contextmanager
-def serving(data: Path, rig: str | None = None) -> Iterator[Server]:
+def serving(data: Path, rig: str | None = None,
+            rig_key: Path | None = None) -> Iterator[Server]:
     """A started server on a data folder, stopped on leaving."""
-    s = Server(data, rig=rig)
+    s = Server(data, rig=rig, rig_key=rig_key)
     s.start()
     try:
         yield s

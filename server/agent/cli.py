@@ -7,9 +7,9 @@
 
 server.cli registers it (add_agent_parser) and is its error boundary: a bad option, an
 unreadable file or a port in use ends with exit code 2 and one line naming the option and
-the accepted range. Everything is checked before the backend is built (the rig key read, or
-made at its default place on first use: server.rigkey), and the backend before the port is
-bound.
+the accepted range. The options and files are checked first, then the rig key is read (or
+made at its default place on first use: server.rigkey), then the backend is built, and the
+backend before the port is bound.
 """
 
 from __future__ import annotations
@@ -79,17 +79,20 @@ def faults_of(args: argparse.Namespace) -> Faults:
                   stall_ms=number_or_text(args.stall_ms), seed=number_or_text(args.seed))
 
 
-def _backend(args: argparse.Namespace, seed: int) -> Backend:
+def _backend(args: argparse.Namespace, seed: int) -> Callable[[], Backend]:
+    """Its files read and checked now; the returned call builds the backend."""
     if args.sysfs is not None:
         if args.rig_file is not None:
             raise ParameterError("rig_file", "applies to --virtual only (a board's channels "
                                  "and limits are in its BOARD.toml)")
         from server.agent.sysfs import SysfsBackend, load_board
 
-        return SysfsBackend(load_board(args.sysfs))
+        board = load_board(args.sysfs)
+        return lambda: SysfsBackend(board)
     from server.agent.virtual import VirtualBackend
 
-    return VirtualBackend(load_rig_file(args.rig_file), seed=seed, truth=not args.no_truth)
+    rig = load_rig_file(args.rig_file)
+    return lambda: VirtualBackend(rig, seed=seed, truth=not args.no_truth)
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -98,12 +101,13 @@ def cmd_agent(args: argparse.Namespace) -> int:
     max_watchdog_ms = validate.integer("max_watchdog_ms", number_or_text(args.max_watchdog_ms),
                                        1, 1000)
     faults = faults_of(args)
+    build = _backend(args, faults.seed)
     try:
         key = rigkey.load(args.key, on_create=lambda path: print(
             f"quartercar: made a new rig key in {path} (copy it to the server's machine "
             "if the server runs elsewhere)", file=sys.stderr, flush=True))
     except rigkey.RigKeyError as exc:
         raise ParameterError("key", str(exc)) from exc
-    backend = _backend(args, faults.seed)
+    backend = build()
     return run_agent(backend, args.host, port, key=key, faults=faults, log=sys.stdout,
                      realtime=not args.normal_priority, max_watchdog_ms=max_watchdog_ms)

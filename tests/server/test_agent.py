@@ -1,8 +1,9 @@
 """`quartercar agent --virtual` on loopback, driven by a test socket acting as the server.
 
 Real agent subprocesses (and one in-process agent stopped by its stop_event): the hello and
-the samples, the physics' sign, the watchdog's 0.1 s, garbage and old commands, e-stop, the
-end-stop limit, the fault injection (drop, delay, stall), SIGTERM, and the CLI's errors.
+the samples, the physics' sign, the watchdog's 0.1 s and its cap, garbage and old commands,
+e-stop, the end-stop limit, the fault injection (drop, delay, stall), SIGTERM, the key file
+and the CLI's errors. The agents use a key file of a temporary folder (KEY_FILE).
 """
 
 from __future__ import annotations
@@ -25,12 +26,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+from live_agent import Client, make_key_file
+from live_server import child_environment
 
+from server import rigkey
 from server.agent.cli import add_agent_parser
 from server.agent.core import LOG_STATES, Counters, Faults, run_agent
 from server.agent.virtual import VirtualBackend
 from server.cli import main
-from server.rigprotocol import Command, Hello, Message, Sample, decode, encode
+from server.rigprotocol import Hello, Sample, encode
 from sim.calibration import FORCE, RIG_CHANNELS, ZSUSP, ZT, Calibration
 from sim.params import RigConfig
 
@@ -39,6 +43,9 @@ DOC = ROOT / "docs" / "agents.md"
 LISTEN_TIMEOUT_S = 120.0  # the first start after an edit of sim/ compiles the rig (numba)
 CALIBRATION = Calibration.of(RigConfig().sensors)
 Line = tuple[float, dict[str, Any]]  # arrival time on this test's clock, the JSON object
+Message = Hello | Sample
+KEY_FILE = make_key_file()
+KEY = rigkey.read(KEY_FILE)
 
 
 def free_udp_port() -> int:
@@ -55,7 +62,8 @@ class Agent:
         self.port = free_udp_port()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "agent", "--virtual", "--port", str(self.port),
-             *options], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             "--key", str(KEY_FILE), *options], cwd=ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True, env=child_environment())
         self._lines: queue.Queue[Line | None] = queue.Queue()
         self.seen: list[Line] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -111,61 +119,16 @@ class Agent:
                 pipe.close()
 
 
-class Client:
-    """The server's end of qcr1 on a loopback socket of its own (a new peer for the agent)."""
-
-    def __init__(self, port: int) -> None:
-        self.agent = ("127.0.0.1", port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.seq = 0
-        self.sent_at: dict[int, float] = {}
-
-    def command(self, duty: float = 0.0, *, enable: bool = False, estop: bool = False,
-                hello: bool = False, watchdog_ms: int = 50, seq: int | None = None) -> Command:
-        if seq is None:
-            self.seq += 1
-            seq = self.seq
-        return Command(seq=seq, timestamp_ns=time.monotonic_ns(), duty=duty, enable=enable,
-                       estop=estop, watchdog_ms=watchdog_ms, hello=hello)
-
-    def send(self, duty: float = 0.0, **flags: Any) -> Command:
-        cmd = self.command(duty, **flags)
-        self.send_raw(encode(cmd))
-        self.sent_at[cmd.seq] = time.monotonic()
-        return cmd
-
-    def send_raw(self, data: bytes) -> None:
-        self.sock.sendto(data, self.agent)
-
-    def recv(self, timeout_s: float = 2.0) -> Message:
-        self.sock.settimeout(timeout_s)
-        return decode(self.sock.recv(4096))
-
-    def sample(self, timeout_s: float = 2.0) -> Sample:
-        message = self.recv(timeout_s)
-        assert isinstance(message, Sample), message
-        return message
-
-    def collect(self, quiet_s: float = 0.0) -> list[tuple[float, Message]]:
-        """What has arrived (with arrival times), waiting until nothing came for quiet_s."""
-        out: list[tuple[float, Message]] = []
-        self.sock.settimeout(quiet_s)  # 0: non-blocking
-        while True:
-            try:
-                data = self.sock.recv(4096)
-            except (BlockingIOError, TimeoutError):
-                return out
-            out.append((time.monotonic(), decode(data)))
-
-    def hello(self) -> Sample:
-        """A disabled command asking for a hello; the hello is checked, its sample returned."""
-        self.send(hello=True)
-        assert isinstance(self.recv(), Hello)
-        return self.sample()
-
-    def close(self) -> None:
-        self.sock.close()
+def request_until_hello(client: Client, attempts: int = 60) -> int:
+    """Hello requests until a hello came (an agent with --drop loses some); how many."""
+    for attempt in range(1, attempts + 1):
+        client.request()
+        try:
+            if isinstance(client.recv(0.2), Hello):
+                return attempt
+        except TimeoutError:
+            continue
+    raise AssertionError(f"no hello after {attempts} requests")
 
 
 def paced(period_s: float, duration_s: float) -> Iterator[int]:
@@ -191,7 +154,7 @@ def agent() -> Iterator[Agent]:
 
 @pytest.fixture
 def client(agent: Agent) -> Iterator[Client]:
-    c = Client(agent.port)
+    c = Client(agent.port, KEY)
     yield c
     c.close()
 
@@ -206,20 +169,23 @@ def test_the_agent_says_hello_then_answers_with_counts_at_rest(agent: Agent,
     assert (listening["host"], listening["port"]) == ("127.0.0.1", agent.port)
     assert (listening["agent"], listening["channels"]) == ("virtual", list(RIG_CHANNELS))
 
-    cmd = client.send(hello=True)
+    client.request()
     hello = client.recv()
-    assert isinstance(hello, Hello)
+    assert isinstance(hello, Hello) and hello.session == client.session.id
     assert (hello.agent, hello.channels, hello.adc_bits, hello.adc_range_V) == (
         "virtual", RIG_CHANNELS, 16, 10.0)
+    cmd = client.send()  # the session's first command opens it
     sample = client.sample()
-    assert sample.command_seq == cmd.seq
+    assert sample.command_seq == cmd.seq and sample.session == hello.session
+    _, opened = agent.wait_for("session")
+    assert opened["session"] == f"{hello.session:016x}" and opened["command_seq"] == cmd.seq
     assert not (sample.driver_enabled or sample.watchdog_tripped or sample.estopped)
     si = CALIBRATION.to_si(np.array(sample.counts))
     assert abs(si[ZSUSP]) < 1e-3 and abs(si[ZT]) < 1e-3  # m
     assert abs(si[FORCE]) < 5.0  # N: 0.2 N noise, 1.5 N mains pick-up
     assert sample.truth is not None and sample.truth.i_coil == 0.0
 
-    again = client.send()  # the same peer: no second hello
+    again = client.send()  # the same session: no second hello
     assert client.sample().command_seq == again.seq
 
 
@@ -271,34 +237,47 @@ def test_garbage_and_old_commands_are_counted_and_ignored(agent: Agent, client: 
     client.hello()
     on = client.send(enable=True, watchdog_ms=1000)
     _, before = agent.wait_for("commanding")
-    good = encode(on)
+    good = client.session.seal(on)
+    session = client.session.id
+    assert session is not None
     garbage = [
-        np.random.default_rng(1).bytes(28),
+        np.random.default_rng(1).bytes(52),
         good[:20],  # truncated command
         good + b"\x00",  # one byte too many
-        b"XCR1" + good[4:],  # bad magic
+        b"XCR2" + good[4:],  # bad magic
+        b"QCR1\x01" + good[5:],  # the first protocol version
         good[:6] + struct.pack("<H", 0x8001) + good[8:],  # unknown flag bit
-        encode(Sample(seq=1, timestamp_ns=0, command_seq=0, counts=(1, 2, 3))),
-        encode(Hello(seq=0, timestamp_ns=0, agent="virtual", channels=("a",), adc_bits=16,
-                     adc_range_V=10.0)),
+        encode(Sample(seq=1, timestamp_ns=0, session=session, command_seq=0, counts=(1, 2, 3)),
+               KEY),  # not a message an agent takes
+        encode(Hello(seq=0, timestamp_ns=0, session=session, nonce=bytes(16), agent="virtual",
+                     channels=("a",), adc_bits=16, adc_range_V=10.0), KEY),
     ]
     for data in garbage:
         client.send_raw(data)
+    forged = dataclasses.replace(client.command(1.0, enable=True), seq=on.seq + 100)
+    client.send_raw(encode(forged, bytes(32)))  # the open session's id, another key
+    client.send_raw(encode(dataclasses.replace(forged, session=session ^ 1), bytes(32)))
+    client.send_raw(good[:-1] + bytes([good[-1] ^ 1]))  # its tag altered
     client.send_raw(good)  # a duplicate
-    client.send_raw(encode(client.command(seq=(on.seq - 5) % 2**32)))  # late (across the wrap)
+    client.send_raw(client.session.seal(client.command(seq=(on.seq - 5) % 2**32)))  # late
     off = client.send()
     _, after = agent.wait_for("idle")
     answered = [s.command_seq for _, s in samples(client.collect(quiet_s=0.1))]
     assert answered == [on.seq, off.seq]
     delta = {k: after["counters"][k] - before["counters"][k] for k in before["counters"]}
-    assert (delta["garbage"], delta["old"], delta["commands"]) == (len(garbage), 2, 1)
+    assert (delta["garbage"], delta["unauthenticated"], delta["wrong_session"], delta["old"],
+            delta["commands"]) == (len(garbage), 2, 1, 2, 1)
 
-    # a hello resets the newest sequence number; seq wraps at 2^32
-    client.send(hello=True, seq=2**32 - 1)
-    assert isinstance(client.recv(), Hello) and client.sample().command_seq == 2**32 - 1
-    client.send(seq=2**32 - 2)  # older: ignored
-    client.send(seq=0)  # newer than 2^32 − 1
-    assert [s.command_seq for _, s in samples(client.collect(quiet_s=0.1))] == [0]
+    # a session opened near the wrap: seq wraps at 2^32
+    wrapping = Client(agent.port, KEY)
+    try:
+        wrapping.seq = 2**32 - 3
+        assert wrapping.hello().command_seq == 2**32 - 1
+        wrapping.send(seq=2**32 - 2)  # older: ignored
+        wrapping.send(seq=0)  # newer than 2^32 − 1
+        assert [s.command_seq for _, s in samples(wrapping.collect(quiet_s=0.1))] == [0]
+    finally:
+        wrapping.close()
 
 
 def test_an_estop_disables_the_driver_until_a_command_without_it(agent: Agent,
@@ -327,7 +306,7 @@ def test_the_virtual_end_stop_latches_until_an_enable_clear_command(tmp_path: Pa
     rig_file = tmp_path / "rig.toml"
     rig_file.write_text("[limits]\nsuspension_travel_limit_m = 0.004\n")
     agent = Agent("--rig-file", str(rig_file))
-    client = Client(agent.port)
+    client = Client(agent.port, KEY)
     try:
         agent.start()
         client.hello()
@@ -366,12 +345,14 @@ def test_drop_loses_datagrams_each_way_reproducibly_and_sigterm_reports_counters
     try:
         for a in agents:
             a.start()
-            clients.append(Client(a.port))
+            clients.append(Client(a.port, KEY))
         n = 400
+        requests = [request_until_hello(c) for c in clients]  # the same for the same seed
+        assert requests[0] == requests[1]
         received: list[list[tuple[float, Message]]] = [[], []]
-        for k in paced(0.001, n / 1000):
+        for _ in paced(0.001, n / 1000):
             for c, got in zip(clients, received, strict=True):
-                c.send(hello=k == 0)
+                c.send()
                 got += c.collect()
         answered = []
         for c, got in zip(clients, received, strict=True):
@@ -379,18 +360,16 @@ def test_drop_loses_datagrams_each_way_reproducibly_and_sigterm_reports_counters
             answered.append({s.command_seq for _, s in samples(got)})
         assert answered[0] == answered[1]  # the same seed loses the same datagrams
         assert 0.10 * n < len(answered[0]) < 0.45 * n  # (1 − 0.5)² = 25 % get through
-        for a, got in zip(agents, received, strict=True):
+        for a, got, sent in zip(agents, received, requests, strict=True):
             code, stopped = a.terminate()
             assert (code, stopped["reason"]) == (0, "SIGTERM")
             counts = stopped["counters"]
-            assert counts["dropped_in"] + counts["commands"] == n
-            assert 0.35 * n < counts["dropped_in"] < 0.65 * n
             assert counts["samples"] == len(samples(got))
-            hellos = sum(isinstance(m, Hello) for _, m in got)
-            assert counts["hellos"] == hellos <= 1
-            # one hello attempted (to the first command that got through), one sample each
-            assert counts["samples"] + counts["hellos"] + counts["dropped_out"] == (
-                counts["commands"] + 1)
+            # one hello attempted per request that got in, one sample per command
+            requests_in = (counts["samples"] + counts["hellos"] + counts["dropped_out"]
+                           - counts["commands"])
+            assert counts["dropped_in"] + counts["commands"] + requests_in == n + sent
+            assert 0.35 * (n + sent) < counts["dropped_in"] < 0.65 * (n + sent)
     finally:
         for c in clients:
             c.close()
@@ -400,16 +379,20 @@ def test_drop_loses_datagrams_each_way_reproducibly_and_sigterm_reports_counters
 
 def test_delay_sends_every_datagram_late_without_blocking() -> None:
     agent = Agent("--delay-ms", "20")
-    client = Client(agent.port)
+    client = Client(agent.port, KEY)
     try:
         agent.start()
+        client.request()
+        requested = time.monotonic()
+        assert isinstance(client.recv(), Hello)
+        assert time.monotonic() - requested >= 0.020  # the hello too leaves late
         received = []
-        for k in paced(0.005, 0.1):
-            client.send(hello=k == 0)
+        for _ in paced(0.005, 0.1):
+            client.send()
             received += client.collect()
         received += client.collect(quiet_s=0.15)
         got = samples(received)
-        assert [s.command_seq for _, s in got] == list(range(1, 21))
+        assert [s.command_seq for _, s in got] == list(range(2, 22))
         latency = [t - client.sent_at[s.command_seq] for t, s in got]
         assert min(latency) >= 0.020  # s
         assert max(latency) < 0.1  # one queue, not 20 ms per datagram in turn
@@ -421,7 +404,7 @@ def test_delay_sends_every_datagram_late_without_blocking() -> None:
 
 def test_a_stall_freezes_the_agent_once_then_the_watchdog_notices() -> None:
     agent = Agent("--stall-after", "0.2", "--stall-ms", "100")
-    client = Client(agent.port)
+    client = Client(agent.port, KEY)
     try:
         agent.start()
         client.hello()
@@ -460,7 +443,7 @@ def test_run_agent_in_process_stops_on_its_stop_event() -> None:
     result: list[int] = []
     backend = VirtualBackend(RigConfig(), seed=0, truth=False)
     thread = threading.Thread(target=lambda: result.append(
-        run_agent(backend, "127.0.0.1", 0, faults=Faults(), log=log, stop_event=stop)))
+        run_agent(backend, "127.0.0.1", 0, key=KEY, faults=Faults(), log=log, stop_event=stop)))
     thread.start()
     client = None
     try:
@@ -469,7 +452,7 @@ def test_run_agent_in_process_stops_on_its_stop_event() -> None:
             time.sleep(0.01)
         listening = json.loads(log.getvalue().splitlines()[0])
         assert listening["state"] == "listening" and listening["port"] > 0  # port 0: any
-        client = Client(listening["port"])
+        client = Client(listening["port"], KEY)
         assert client.hello().truth is None  # truth=False
     finally:
         stop.set()
@@ -478,7 +461,7 @@ def test_run_agent_in_process_stops_on_its_stop_event() -> None:
             client.close()
     assert not thread.is_alive() and result == [0]
     lines = [json.loads(text) for text in log.getvalue().splitlines()]
-    assert [line["state"] for line in lines] == ["listening", "idle", "stopped"]
+    assert [line["state"] for line in lines] == ["listening", "session", "idle", "stopped"]
     assert lines[-1]["reason"] == "stop_event"
     assert lines[-1]["counters"]["commands"] == lines[-1]["counters"]["samples"] == 1
 
@@ -512,7 +495,7 @@ def test_a_port_in_use_exits_2_with_one_line(capsys: pytest.CaptureFixture[str])
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind(("127.0.0.1", 0))
         port = taken.getsockname()[1]
-        assert main(["agent", "--virtual", "--port", str(port)]) == 2
+        assert main(["agent", "--virtual", "--port", str(port), "--key", str(KEY_FILE)]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1
     assert f"port: cannot bind UDP 127.0.0.1:{port}" in err
@@ -531,7 +514,7 @@ def test_the_docs_describe_every_option_state_and_counter() -> None:
     agent = add_agent_parser(lambda name, handler, help_text: commands.add_parser(name))
     options = [o for action in agent._actions for o in action.option_strings
                if o.startswith("--") and o != "--help"]
-    assert len(options) == 12
+    assert len(options) == 14
     for option in options:
         assert f"| `{option}" in doc, f"{option} is not in the options table of docs/agents.md"
     for state in LOG_STATES:

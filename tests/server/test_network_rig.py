@@ -46,7 +46,7 @@ def agent(request: pytest.FixtureRequest) -> Iterator[Agent]:
 
 @pytest.fixture
 def server(tmp_path: Path, agent: Agent) -> Iterator[Server]:
-    s = Server(tmp_path / "data", rig=agent.url)
+    s = Server(tmp_path / "data", rig=agent.url, rig_key=agent.key_file)
     s.start()
     try:
         yield s
@@ -176,7 +176,7 @@ def test_the_agent_killed_fails_the_run_within_0_2_s(server: Server, agent: Agen
     assert trips and trips[0]["limit"] == "rig_watchdog"
 
     # the server carries on: an agent on the same port again, and a new run goes
-    again = Agent(*agent.options)
+    again = Agent(*agent.options, key_file=agent.key_file)
     again.port, again.url = agent.port, agent.url
     again.start()
     try:

@@ -268,3 +268,13 @@ def test_a_session_opened_near_the_wrap_accepts_across_it() -> None:
     assert isinstance(agent.receive(command(server, 0), 0), Accepted)
     assert refused(agent.receive(command(server, 2**32 - 1), 0)) == "old"
     assert isinstance(agent.receive(command(server, 1), 0), Accepted)
+
+
+def test_a_resent_request_keeps_its_offer_waiting() -> None:
+    agent = AgentSessions(KEY, counter_nonces())
+    server = ServerSession(KEY)
+    first = agent.receive(server.request(1, 0), 0)
+    assert agent.receive(server.request(2, 0), OFFER_TTL_NS) == first  # waits anew from here
+    assert isinstance(first, Offered)
+    server.receive(agent.seal(hello(first.session, first.nonce)))
+    assert isinstance(agent.receive(command(server, 3), 2 * OFFER_TTL_NS), Accepted)

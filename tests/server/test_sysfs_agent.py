@@ -23,12 +23,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from live_agent import Client
+
+KEY = bytes(range(32))
 
 from server.agent import board as board_file
 from server.agent import sysfs
 from server.agent.core import Faults, Reading, run_agent
 from server.agent.sysfs import SysfsBackend, board_from_mapping, load_board
-from server.rigprotocol import Command, Hello, Sample, decode, encode
+from server.rigprotocol import Hello, Sample
 from sim.calibration import RIG_CHANNELS, Calibration
 from sim.errors import ParameterError
 from sim.params import Sensors
@@ -381,32 +384,31 @@ def test_agent_end_to_end_with_watchdog(tree: Path) -> None:
     stop = threading.Event()
     agent = threading.Thread(target=run_agent, args=(
         SysfsBackend(load_board(tree / "board.toml")), "127.0.0.1", 0),
-        kwargs={"faults": Faults(), "log": log, "stop_event": stop})
+        kwargs={"key": KEY, "faults": Faults(), "log": log, "stop_event": stop})
     agent.start()
     try:
         wait_for(lambda: '"listening"' in log.getvalue(), 5.0)
         port = json.loads(log.getvalue().splitlines()[0])["port"]
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
-            client.bind(("127.0.0.1", 0))
-            client.settimeout(2.0)
-            for seq in range(1, 6):  # 5 ticks at 10 ms
+        client = Client(port, KEY)
+        try:
+            client.request()
+            hello = client.recv()
+            assert isinstance(hello, Hello) and hello.agent == "sysfs"
+            assert hello.channels == CHANNELS
+            assert (hello.adc_bits, hello.adc_range_V) == (16, 10.0)
+            for _ in range(5):  # 5 ticks at 10 ms
                 sent = time.monotonic()
-                client.sendto(encode(Command(seq=seq, timestamp_ns=seq, duty=0.4, enable=True,
-                                             estop=False, watchdog_ms=50)),
-                              ("127.0.0.1", port))
-                if seq == 1:
-                    hello = decode(client.recv(2048))
-                    assert isinstance(hello, Hello) and hello.agent == "sysfs"
-                    assert hello.channels == CHANNELS
-                    assert (hello.adc_bits, hello.adc_range_V) == (16, 10.0)
-                sample = decode(client.recv(2048))
-                assert isinstance(sample, Sample) and sample.command_seq == seq
+                cmd = client.send(0.4, enable=True)
+                sample = client.sample()
+                assert isinstance(sample, Sample) and sample.command_seq == cmd.seq
                 assert sample.driver_enabled and not sample.stale and sample.truth is None
                 assert sample.counts == (0, 3277, 0, 0, -819, 0)
                 assert attr(tree, f"{PWM}/duty_cycle") == "20000\n"  # 0.4 · 50000 ns
                 assert attr(tree, f"{PWM}/enable") == "1\n"
                 assert attr(tree, f"{GPIO}/value") == "1\n"
                 time.sleep(0.01)
+        finally:
+            client.close()
         # no more commands: the 50 ms watchdog zeroes the duty and disables the PWM
         wait_for(lambda: attr(tree, f"{PWM}/enable") == "0\n", 1.0)
         assert time.monotonic() - sent < 0.1 + 0.05  # 50 ms + the agent's poll slack
@@ -426,17 +428,19 @@ def test_agent_end_to_end_with_watchdog(tree: Path) -> None:
 def test_the_server_drives_a_fake_board_through_the_agents_cli(tree: Path) -> None:
     """Real processes: the server's open-loop 7 V (duty 0.5) reaches the PWM files, the ADC
     files come back scaled in the trace, and the server killed leaves duty 0 within 0.1 s."""
-    from live_agent import free_udp_port
-    from live_server import Server
+    from live_agent import free_udp_port, make_key_file
+    from live_server import Server, child_environment
 
     put(tree, f"{IIO}/in_voltage0_raw", "5000")  # zsusp: 5.000 V, mid-travel of 0..10 V
     put(tree, f"{IIO}/in_voltage3_raw", "5000")  # zt
     put(tree, f"{IIO}/in_voltage1_raw", "100")  # force: 0.100 V
     port = free_udp_port()
+    key = make_key_file(tree)
     agent = subprocess.Popen(
         [sys.executable, "-m", "server.cli", "agent", "--sysfs", str(tree / "board.toml"),
-         "--port", str(port)], cwd=REPO, stdout=subprocess.PIPE, text=True)
-    server = Server(tree / "data", rig=f"udp://127.0.0.1:{port}")
+         "--port", str(port), "--key", str(key)], cwd=REPO, stdout=subprocess.PIPE, text=True,
+        env=child_environment())
+    server = Server(tree / "data", rig=f"udp://127.0.0.1:{port}", rig_key=key)
     try:
         assert agent.stdout is not None
         assert json.loads(agent.stdout.readline())["state"] == "listening"
