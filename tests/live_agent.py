@@ -10,7 +10,6 @@ rig_key)."""
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import socket

@@ -86,7 +86,7 @@ def test_keys_are_distinct_per_nonce_and_refuse_bad_sizes() -> None:
         AgentSessions(b"short")
 
 
-# --- the handshake and a session -------------------------------------------------------------
+# --- the handshake and a session ---------------------------------------------------------
 
 
 def test_handshake_commands_and_samples_round_trip() -> None:
@@ -163,7 +163,7 @@ def test_only_the_first_command_of_an_offer_opens_it() -> None:
     assert refused(agent.receive(command(running, 3), 0)) == "wrong_session"
 
 
-# --- foreign senders ---------------------------------------------------------------------------
+# --- foreign senders -----------------------------------------------------------------------
 
 
 def test_without_the_key_nothing_is_accepted() -> None:
@@ -230,7 +230,7 @@ def test_the_server_refuses_foreign_hellos_and_samples() -> None:
                               estop=False, watchdog_ms=1))
 
 
-# --- offers on a fake clock ----------------------------------------------------------------------
+# --- offers on a fake clock -----------------------------------------------------------------
 
 
 def test_offers_expire_and_are_bounded() -> None:
@@ -246,7 +246,7 @@ def test_offers_expire_and_are_bounded() -> None:
     assert refused(agent.receive(command(servers[2], 2), OFFER_TTL_NS + 1)) == "wrong_session"
 
 
-# --- sequence numbers ------------------------------------------------------------------------------
+# --- sequence numbers ---------------------------------------------------------------------
 
 
 def test_the_window_across_the_wrap_and_its_span() -> None:

@@ -12,7 +12,6 @@ import json
 import math
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,8 +24,6 @@ import numpy as np
 import pytest
 from live_agent import Client
 
-KEY = bytes(range(32))
-
 from server.agent import board as board_file
 from server.agent import sysfs
 from server.agent.core import Faults, Reading, run_agent
@@ -37,6 +34,7 @@ from sim.errors import ParameterError
 from sim.params import Sensors
 
 REPO = Path(__file__).resolve().parents[2]
+KEY = bytes(range(32))
 PWM = "sys/class/pwm/pwmchip0/pwm0"
 GPIO = "sys/class/gpio/gpio17"
 IIO = "sys/bus/iio/devices/iio:device0"

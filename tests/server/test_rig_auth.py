@@ -1,0 +1,339 @@
+"""The authenticated rig link with real processes on loopback (docs/safety.md, the rig link):
+a process without the key sends well-formed full-duty commands to the agent, idle and during
+a run, and a recording of a real session is replayed after it and during a new session.
+
+One virtual agent, one `quartercar serve --rig udp://` whose datagrams pass through a small
+UDP relay in this process (which records what the server sent), for the whole module. The
+coil current is the virtual rig's truth: in the samples the test's own session gets, and in
+a run's CSV (`i_coil_true`). Full duty would drive about 3.5 A; a flat road with the passive
+controller (duty 0) keeps the true current at 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import secrets
+import select
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from live_agent import Agent, Client
+from live_server import Server
+
+from server import rigkey
+from server.rigprotocol import Command, HelloRequest, Sample, encode
+from sim.presets import preset
+
+pytestmark = pytest.mark.slow
+
+STILL = {"name": "still", "duration_s": 3.0, "actuator": {"kind": "voice_coil"},
+         "road": {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}}
+"""A flat road, the passive controller: duty 0 all the time, the true coil current 0 A."""
+QUIET_A = 0.2
+"""Largest |true coil current| [A] allowed where the server commands duty 0 (full duty would
+be ~3.5 A; one forged full-duty command applied for one ms already gives more)."""
+
+
+class Relay:
+    """A UDP relay on loopback between the server and the agent: what the server sends goes
+    to the agent (and into ``recorded``), what the agent answers goes back to the server."""
+
+    def __init__(self, agent_port: int) -> None:
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.connect(("127.0.0.1", agent_port))
+        self.url = f"udp://127.0.0.1:{self.front.getsockname()[1]}"
+        self.recorded: list[bytes] = []
+        self._server: Any = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            readable, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for sock in readable:
+                try:
+                    data, peer = sock.recvfrom(4096)
+                except OSError:  # an ICMP error of an earlier datagram
+                    continue
+                if sock is self.front:
+                    self._server = peer
+                    self.recorded.append(data)
+                    self._send(self.back.send, data)
+                elif self._server is not None:
+                    self._send(lambda d: self.front.sendto(d, self._server), data)
+
+    @staticmethod
+    def _send(send: Any, data: bytes) -> None:
+        with contextlib.suppress(OSError):  # nobody listening there (yet): lost, as UDP may
+            send(data)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.front.close()
+        self.back.close()
+
+
+@dataclass
+class Rig:
+    agent: Agent
+    relay: Relay
+    server: Server
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    agent = Agent()
+    agent.start()
+    relay = Relay(agent.port)
+    server = Server(tmp_path_factory.mktemp("auth") / "data", rig=relay.url,
+                    rig_key=agent.key_file)
+    try:
+        server.start()
+        yield Rig(agent, relay, server)
+    finally:
+        server.stop()
+        relay.close()
+        agent.stop()
+
+
+# --- helpers -------------------------------------------------------------------------------
+
+
+def lines(agent: Agent) -> list[dict[str, Any]]:
+    """Every log line so far, in order (the queue drained into agent.seen)."""
+    while not agent.lines.empty():
+        agent.seen.append(agent.lines.get())
+    return [line for _, line in agent.seen]
+
+
+def wait_line(agent: Agent, state: str, after: int, timeout_s: float = 10.0) -> dict[str, Any]:
+    """The first line of ``state`` at index >= after."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        found = [line for line in lines(agent)[after:] if line["state"] == state]
+        if found:
+            return found[0]
+        time.sleep(0.02)
+    raise AssertionError(f"no {state!r} line after line {after}: {lines(agent)[after:]}")
+
+
+def counters_now(agent: Agent, client: Client) -> dict[str, int]:
+    """The agent's counters, read from the line its next state change logs: a disabled
+    command then an enabled one (duty 0) of the test's own session."""
+    mark = len(lines(agent))
+    client.send()
+    client.send(0.0, enable=True, watchdog_ms=1000)
+    counters: dict[str, int] = wait_line(agent, "commanding", mark)["counters"]
+    client.send()
+    wait_line(agent, "idle", mark)
+    client.collect(quiet_s=0.1)
+    return counters
+
+
+def forged(session: int, seq: int) -> bytes:
+    """A well-formed command at full duty, enabled, asking for the longest watchdog, tagged
+    under a key that is not the rig's."""
+    return encode(Command(seq=seq, timestamp_ns=time.monotonic_ns(), session=session, duty=1.0,
+                          enable=True, estop=False, watchdog_ms=1000), secrets.token_bytes(32))
+
+
+def spray(port: int, sessions: list[int], duration_s: float, period_s: float = 0.005) -> int:
+    """A process without the key: forged full-duty commands (for each of ``sessions`` in
+    turn) and forged hello requests, every period_s for duration_s; how many were sent."""
+    sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        start = time.monotonic()
+        while (now := time.monotonic()) - start < duration_s:
+            session = sessions[sent % len(sessions)]
+            s.sendto(forged(session, 1_000_000 + sent), ("127.0.0.1", port))
+            sent += 1
+            if sent % 10 == 0:
+                s.sendto(encode(HelloRequest(seq=sent, timestamp_ns=0,
+                                             nonce=secrets.token_bytes(16)),
+                                secrets.token_bytes(32)), ("127.0.0.1", port))
+                sent += 1
+            time.sleep(max(0.0, start + sent * period_s - now))
+    return sent
+
+
+def replay(port: int, recording: list[bytes], period_s: float = 0.001) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for data in recording:
+            s.sendto(data, ("127.0.0.1", port))
+            time.sleep(period_s)
+
+
+def start(server: Server, scenario: dict[str, Any]) -> int:
+    r = server.post("/api/runs", json={"scenario": scenario})
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def wait_end(server: Server, run_id: int, timeout_s: float = 60.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run: dict[str, Any] = server.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("queued", "running"):
+            return run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end within {timeout_s} s")
+
+
+def trace(server: Server, run_id: int) -> dict[str, np.ndarray]:
+    text = server.get(f"/api/runs/{run_id}/csv").text
+    header = text.split("\n", 1)[0].split(",")
+    data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def link_event(run: dict[str, Any]) -> dict[str, Any]:
+    (event,) = [e for e in run["events"] if e["kind"] == "link"]
+    return event
+
+
+def assert_still(run: dict[str, Any], got: dict[str, np.ndarray]) -> None:
+    """The run did what the server commanded: finished, duty 0, coil current ~0, at rest."""
+    assert run["status"] == "finished", run
+    assert np.all(got["duty"] == 0.0)
+    assert np.max(np.abs(got["i_coil_true"])) < QUIET_A, np.max(np.abs(got["i_coil_true"]))
+    assert np.max(np.abs(got["zsusp_true"])) < 1e-3  # m: never pushed
+
+
+# --- a process without the key -------------------------------------------------------------
+
+
+def test_a_process_without_the_key_cannot_drive_the_idle_agent(rig: Rig) -> None:
+    agent = rig.agent
+    client = Client(agent.port, rigkey.read(agent.key_file))
+    mark = len(lines(agent))
+    try:
+        # guessed session ids (whichever session may be open, it is not one of these)
+        sent = spray(agent.port, [1, 2**63, secrets.randbits(64) | 1], 0.5)
+        at_rest = client.hello()  # the test's own session, driver disabled
+        assert at_rest.truth is not None and at_rest.truth.i_coil == 0.0
+        assert abs(at_rest.truth.zsusp) < 1e-3
+        ours = wait_line(agent, "session", mark)
+        assert ours["session"] == f"{client.session.id:016x}"
+        assert not any(line["state"] in ("session", "commanding")
+                       for line in lines(agent)[mark:lines(agent).index(ours)])
+        before = counters_now(agent, client)
+        # now the foreign process knows the open session's id (it is public): still no drive
+        session = client.session.id
+        assert session is not None
+        received: list[Sample] = []
+        sprayed: list[int] = []
+        sender = threading.Thread(target=lambda: sprayed.append(
+            spray(agent.port, [session], 1.5)))
+        sender.start()
+        ours_sent = 0
+        while sender.is_alive():
+            client.send()  # the server's word: driver disabled
+            ours_sent += 1
+            received += [m for _, m in client.collect(quiet_s=0.01) if isinstance(m, Sample)]
+        sender.join()
+        received += [m for _, m in client.collect(quiet_s=0.1) if isinstance(m, Sample)]
+        after = counters_now(agent, client)
+    finally:
+        client.close()
+    assert len(received) > 10
+    assert all(s.truth is not None and s.truth.i_coil == 0.0 for s in received)
+    assert all(not s.driver_enabled for s in received)
+    assert all(s.truth is not None and abs(s.truth.zsusp) < 1e-3 for s in received)
+    # every foreign datagram counted (a kernel buffer overflow may lose some), none applied
+    assert before["wrong_session"] + before["unauthenticated"] >= 0.5 * sent
+    foreign = (after["unauthenticated"] - before["unauthenticated"]
+               + after["wrong_session"] - before["wrong_session"])
+    assert foreign >= 0.5 * sprayed[0]
+    assert after["unauthenticated"] - before["unauthenticated"] >= 0.4 * sprayed[0]
+    # ours only: the loop's, and the disabled and the enabled one of each counters_now
+    assert after["commands"] - before["commands"] == ours_sent + 3
+
+
+def test_a_process_without_the_key_cannot_drive_the_rig_during_a_run(rig: Rig) -> None:
+    agent, server = rig.agent, rig.server
+    mark = len(lines(agent))
+    run_id = start(server, STILL)
+    opened = wait_line(agent, "session", mark)
+    session = int(opened["session"], 16)
+    sent = spray(agent.port, [session, session ^ 1], 1.5)
+    run = wait_end(server, run_id)
+    got = trace(server, run_id)
+    assert_still(run, got)
+    link = link_event(run)
+    assert (link["garbage"], link["unauthenticated"], link["wrong_session"]) == (0, 0, 0)
+    client = Client(agent.port, rigkey.read(agent.key_file))
+    try:
+        client.hello()
+        counters = counters_now(agent, client)
+    finally:
+        client.close()
+    foreign = counters["unauthenticated"] + counters["wrong_session"] - (
+        opened["counters"]["unauthenticated"] + opened["counters"]["wrong_session"])
+    assert foreign >= 0.5 * sent
+    assert [line["state"] for line in lines(agent)[mark:]].count("session") == 2  # run, ours
+
+
+# --- a replayed recording ----------------------------------------------------------------------
+
+
+def test_a_replayed_recording_is_refused_after_the_session_and_during_a_new_one(
+        rig: Rig) -> None:
+    agent, server, relay = rig.agent, rig.server, rig.relay
+    bump = preset("bump-lqr-actuator")
+    bump["duration_s"] = 1.0
+    relay.recorded.clear()
+    mark = len(lines(agent))
+    first = wait_end(server, start(server, bump))
+    assert first["status"] == "finished", first
+    recording = list(relay.recorded)
+    assert np.max(np.abs(trace(server, first["id"])["duty"])) > 0.05  # it drove the coil
+    commands = len(recording) - sum(1 for d in recording if d[5] == 4)  # type 4: requests
+    assert commands >= 1000
+    opened = wait_line(agent, "session", mark)
+
+    # after the session: its own commands are old, its requests get offers, nothing moves
+    after_end = len(lines(agent))
+    replay(agent.port, recording)
+    time.sleep(0.5)
+    assert not any(line["state"] in ("session", "commanding")
+                   for line in lines(agent)[after_end:])
+
+    # during a new session: the recording is of a session the agent no longer holds
+    second_mark = len(lines(agent))
+    run_id = start(server, STILL)
+    second = wait_line(agent, "session", second_mark)
+    assert second["replaced"] == opened["session"]
+    old_after_end = second["counters"]["old"] - opened["counters"]["old"]
+    assert old_after_end >= 0.5 * commands  # the replay after the session ended
+    replay(agent.port, recording)
+    run = wait_end(server, run_id)
+    assert_still(run, trace(server, run_id))
+    states = [line["state"] for line in lines(agent)[second_mark:]]
+    assert states.count("session") == 1  # the replayed requests opened nothing
+
+    client = Client(agent.port, rigkey.read(agent.key_file))
+    try:
+        client.hello()
+        counters = counters_now(agent, client)
+    finally:
+        client.close()
+    assert counters["wrong_session"] - second["counters"]["wrong_session"] >= 0.5 * commands
+    assert counters["unauthenticated"] == second["counters"]["unauthenticated"]
+
+
+def test_the_helpers_never_use_the_home_key(tmp_path: Path) -> None:
+    """A network-rig Server without a key file is refused before anything starts."""
+    with pytest.raises(ValueError, match="rig_key"):
+        Server(tmp_path, rig="udp://127.0.0.1:9")
