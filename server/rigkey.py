@@ -63,14 +63,16 @@ def read(path: Path) -> bytes:
                           "docs/rig-protocol.md §Key)") from None
     except OSError as exc:
         raise RigKeyError(f"{path}: cannot read the key file: {exc.strerror or exc}") from None
-    with os.fdopen(fd, "rb") as f:
-        info = os.fstat(f.fileno())
+    try:  # the checks on the file opened, not on a name that could change meanwhile
+        info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
             raise RigKeyError(f"{path}: a key file must be a regular file")
         if info.st_mode & 0o077:
             raise RigKeyError(f"{path}: the key file may be read or changed by group or others "
                               f"(mode {stat.S_IMODE(info.st_mode):04o}): chmod 600 it")
-        raw = f.read(1024)
+        raw = os.read(fd, 1024)
+    finally:
+        os.close(fd)
     try:
         text = raw.decode("ascii").strip()
     except UnicodeDecodeError:
