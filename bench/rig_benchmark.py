@@ -4,7 +4,9 @@
 
 Starts `quartercar agent --virtual` on a free UDP port and two `quartercar serve` on free
 loopback ports with temporary data folders: one with --rig udp://127.0.0.1:PORT (the network
-rig), one without --rig (the simulated rig, the reference measured in the same run). After a
+rig; the agent and this server share a rig key made in the temporary folder, so every
+datagram carries its HMAC tag, docs/rig-protocol.md), one without --rig (the simulated rig,
+the reference measured in the same run). After a
 1 s warm-up run on each (not measured), every repeat runs the preset "bump-lqr-actuator"
 (voice coil, LQR) for --duration s at 1 kHz, pace realtime, on the network rig and then on
 the simulated one. From each run it reads GET /api/runs/{id} (status, n_samples, the "link"
@@ -38,6 +40,7 @@ from typing import Any
 
 from stream_benchmark import api  # the same loopback JSON call (this folder is on the path)
 
+from server import rigkey
 from sim.scenario import scenario_from_mapping
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -78,8 +81,8 @@ def wait_until(proc: subprocess.Popen[bytes], log: Path, what: str, ready: Any) 
 
 def start_agent(tmp: Path, port: int, drop: float) -> None:
     log = tmp / "agent.log"
-    proc = spawn(["agent", "--virtual", "--port", str(port), "--drop", str(drop)], log,
-                 signal.SIGTERM)
+    proc = spawn(["agent", "--virtual", "--port", str(port), "--drop", str(drop), "--key",
+                  str(tmp / "rig.key")], log, signal.SIGTERM)
 
     def listening() -> bool:
         first = log.read_text(errors="replace").split("\n", 1)
@@ -206,8 +209,10 @@ def main() -> int:
             tmp = Path(name)
             try:
                 agent_port = free_port(socket.SOCK_DGRAM)
+                rigkey.create(tmp / "rig.key")  # its own key: never the one of the home folder
                 start_agent(tmp, agent_port, args.drop)
-                net_port = start_server(tmp, "network", ["--rig", f"udp://127.0.0.1:{agent_port}"])
+                net_port = start_server(tmp, "network", ["--rig", f"udp://127.0.0.1:{agent_port}",
+                                                         "--rig-key", str(tmp / "rig.key")])
                 sim_port = start_server(tmp, "simulated", [])
                 print(f"agent udp:{agent_port}, network server :{net_port}, simulated server "
                       f":{sim_port}; started in {time.perf_counter() - began:.1f} s", flush=True)
