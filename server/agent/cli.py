@@ -19,7 +19,8 @@ import sys
 from collections.abc import Callable
 
 from server import rigkey
-from server.agent.core import MAX_WATCHDOG_MS, Backend, Faults, run_agent
+from server.agent.core import MAX_WATCHDOG_MS, Backend, run_agent
+from server.agent.faults import Faults
 from server.cli import load_rig_file, number_or_text
 from sim import validate
 from sim.errors import ParameterError

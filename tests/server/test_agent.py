@@ -31,7 +31,8 @@ from live_server import child_environment
 
 from server import rigkey
 from server.agent.cli import add_agent_parser
-from server.agent.core import LOG_STATES, Counters, Faults, run_agent
+from server.agent.core import LOG_STATES, Counters, run_agent
+from server.agent.faults import Faults
 from server.agent.virtual import VirtualBackend
 from server.cli import main
 from server.rigprotocol import Hello, Sample, encode
@@ -193,7 +194,7 @@ def test_a_positive_duty_pushes_the_masses_apart(agent: Agent, client: Client) -
     client.hello()
     received = []
     for _ in paced(0.001, 0.3):
-        client.send(0.5, enable=True, watchdog_ms=500)  # no trip if this test is slow
+        client.send(0.5, enable=True, watchdog_ms=500)  # capped at the agent's 100 ms
         received += client.collect()
     client.send()  # driver off again
     received += client.collect(quiet_s=0.1)
@@ -231,6 +232,20 @@ def test_the_watchdog_cuts_the_driver_within_100_ms_of_the_last_command(
     assert first.truth is not None and first.truth.i_coil == 0.0
     client.send()
     assert not client.sample().watchdog_tripped
+
+
+def test_the_agent_caps_the_watchdog_a_command_asks_for(agent: Agent, client: Client) -> None:
+    """A command may ask for up to 1000 ms; the agent applies its --max-watchdog-ms (100)."""
+    _, listening = agent.seen[0]
+    assert listening["max_watchdog_ms"] == 100
+    client.hello()
+    client.send(0.2, enable=True, watchdog_ms=1000)
+    assert client.sample().driver_enabled
+    _, trip = agent.wait_for("watchdog_trip", 5.0)
+    assert (trip["duty"], trip["watchdog_ms"]) == (0, 100)
+    assert 100.0 <= trip["since_ms"] < 1000.0  # the command's 1000 ms was not used
+    after = client.send()
+    assert client.sample().watchdog_tripped and after.seq == client.seq
 
 
 def test_garbage_and_old_commands_are_counted_and_ignored(agent: Agent, client: Client) -> None:

@@ -26,7 +26,8 @@ from live_agent import Client
 
 from server.agent import board as board_file
 from server.agent import sysfs
-from server.agent.core import Faults, Reading, run_agent
+from server.agent.core import Reading, run_agent
+from server.agent.faults import Faults
 from server.agent.sysfs import SysfsBackend, board_from_mapping, load_board
 from server.rigprotocol import Hello, Sample
 from sim.calibration import RIG_CHANNELS, Calibration
