@@ -1,4 +1,4 @@
-"""The rig agent (`quartercar agent`): qcr1 commands in over UDP, raw ADC counts out.
+"""The rig agent (`quartercar agent`): authenticated qcr2 commands in over UDP, raw ADC counts out.
 
 ``core`` is the event loop (watchdog, limits, e-stop, fault injection, JSON log) and the
 Backend interface; ``virtual`` puts the simulated rig behind it; ``cli`` is the subcommand.

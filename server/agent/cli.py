@@ -34,7 +34,7 @@ AddCommand = Callable[..., argparse.ArgumentParser]
 
 def add_agent_parser(add: AddCommand) -> argparse.ArgumentParser:
     """Register `agent` through server.cli.build_parser's ``add``; its parser."""
-    agent = add("agent", cmd_agent, "a rig agent: qcr1 commands in over UDP, ADC counts out")
+    agent = add("agent", cmd_agent, "a rig agent: qcr2 commands in over UDP, ADC counts out")
     backend = agent.add_mutually_exclusive_group(required=True)
     backend.add_argument("--virtual", action="store_true",
                          help="the simulated rig (sim.virtualrig) in real time")

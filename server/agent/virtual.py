@@ -33,7 +33,7 @@ class VirtualBackend:
     """A simulated rig answering like hardware (module doc); kind "virtual".
 
     seed: the sensor noise generator's seed, in [0, 2^63). truth: readings carry the true
-    state (qcr1's truth block), for comparing an estimator with it.
+    state (the protocol's truth block), for comparing an estimator with it.
     """
 
     kind = "virtual"

@@ -228,7 +228,7 @@ def test_garbage_at_the_agent_is_counted_and_the_run_goes_on(
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as spray:
         for i in range(200):
             size = int(rng.integers(0, 80))
-            data = rng.bytes(size) if i % 2 else b"QCR1\x01\x01" + rng.bytes(size)
+            data = rng.bytes(size) if i % 2 else b"QCR2\x02\x01" + rng.bytes(size)
             spray.sendto(data, ("127.0.0.1", agent.port))
             time.sleep(0.002)
     run = wait_end(server, run_id)
