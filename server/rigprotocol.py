@@ -412,9 +412,11 @@ def decode(data: bytes | bytearray | memoryview, key_of: bytes | KeyOf) -> Messa
     """The authenticated message in one datagram.
 
     ``key_of``: the mac key, or a function picking it from the decoded message (its type,
-    session id, nonce). RigProtocolError for anything that is not exactly one well-formed
-    message; UnknownSessionError when key_of gives None; UnauthenticatedError when the tag
-    does not match (compared with hmac.compare_digest).
+    session id, nonce; it may raise RigProtocolError itself, for a type the caller does not
+    take). RigProtocolError for anything that is not exactly one well-formed message;
+    UnknownSessionError when key_of gives None; UnauthenticatedError when the tag does not
+    match (compared with hmac.compare_digest). Nothing in a datagram is to be believed
+    before this returns.
     """
     if isinstance(data, bytearray | memoryview):
         try:
