@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from live_server import ROOT, child_environment
+from live_server import ROOT, child_environment, session_folder
 
 from server import rigkey
 from server.rigprotocol import Command, Hello, Sample
@@ -31,8 +31,9 @@ PREFIX: list[str] = []
 
 
 def make_key_file(folder: Path | None = None) -> Path:
-    """A fresh rig key file (mode 0600) in ``folder``, or in a new temporary folder."""
-    where = Path(tempfile.mkdtemp(prefix="quartercar-key-")) if folder is None else folder
+    """A fresh rig key file (mode 0600) in ``folder``, or in a new folder of the test
+    session's temporary folder (live_server.session_folder)."""
+    where = Path(tempfile.mkdtemp(dir=session_folder())) if folder is None else folder
     path = where / "rig.key"
     rigkey.create(path)
     return path

@@ -4,8 +4,10 @@ the same port and data folder, HTTP calls and a stream connection."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -23,12 +25,18 @@ ROOT = Path(__file__).resolve().parents[1]
 _CONFIG_HOME: list[str] = []
 
 
+def session_folder() -> Path:
+    """A temporary folder for this test session's processes, removed when it ends."""
+    if not _CONFIG_HOME:
+        _CONFIG_HOME.append(tempfile.mkdtemp(prefix="quartercar-tests-"))
+        atexit.register(shutil.rmtree, _CONFIG_HOME[0], ignore_errors=True)
+    return Path(_CONFIG_HOME[0])
+
+
 def child_environment() -> dict[str, str]:
     """os.environ with XDG_CONFIG_HOME in a temporary folder of this test session: a process
     started with it never reads or makes the rig key in the home folder (server.rigkey)."""
-    if not _CONFIG_HOME:
-        _CONFIG_HOME.append(tempfile.mkdtemp(prefix="quartercar-config-"))
-    return {**os.environ, "XDG_CONFIG_HOME": _CONFIG_HOME[0]}
+    return {**os.environ, "XDG_CONFIG_HOME": str(session_folder() / "config")}
 
 
 def free_port() -> int:
