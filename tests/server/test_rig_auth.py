@@ -18,7 +18,7 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -77,6 +77,12 @@ class Relay:
     def _send(send: Any, data: bytes) -> None:
         with contextlib.suppress(OSError):  # nobody listening there (yet): lost, as UDP may
             send(data)
+
+    def to_server(self, data: bytes) -> None:
+        """Send ``data`` to the server as if the agent had sent it (the server's socket takes
+        datagrams from its agent's address only)."""
+        assert self._server is not None
+        self.front.sendto(data, self._server)
 
     def close(self) -> None:
         self._stop.set()
@@ -261,18 +267,57 @@ def test_a_process_without_the_key_cannot_drive_the_idle_agent(rig: Rig) -> None
     assert after["commands"] - before["commands"] == ours_sent + 3
 
 
+def still_run(rig: Rig, during: Callable[[dict[str, Any]], None]
+              ) -> tuple[dict[str, Any], dict[str, np.ndarray], list[dict[str, Any]], int]:
+    """A STILL run with ``during(its session line)`` called once its session is open: the
+    run, its trace, the session line of every attempt, the log index the last one began at.
+
+    On this shared machine the agent or the loop is sometimes descheduled for more than the
+    server watchdog's 50 ms: such a run fails with "rig watchdog" and the driver is sent off;
+    that is real behaviour of a late rig, not what is tested here, so it is run again (three
+    attempts; all three failing fails the test).
+    """
+    opened: list[dict[str, Any]] = []
+    errors = []
+    for _ in range(3):
+        mark = len(lines(rig.agent))
+        run_id = start(rig.server, STILL)
+        opened.append(wait_line(rig.agent, "session", mark))
+        during(opened[-1])
+        run = wait_end(rig.server, run_id)
+        if run["status"] == "failed" and "rig watchdog" in str(run["error"]):
+            errors.append(run["error"])
+            continue
+        return run, trace(rig.server, run_id), opened, mark
+    raise AssertionError(f"the machine stalled all three runs: {errors}")
+
+
 def test_a_process_without_the_key_cannot_drive_the_rig_during_a_run(rig: Rig) -> None:
-    agent, server = rig.agent, rig.server
-    mark = len(lines(agent))
-    run_id = start(server, STILL)
-    opened = wait_line(agent, "session", mark)
-    session = int(opened["session"], 16)
-    sent = spray(agent.port, [session, session ^ 1], 1.5)
-    run = wait_end(server, run_id)
-    got = trace(server, run_id)
+    agent = rig.agent
+    sent: list[int] = []
+    forged_samples: list[int] = []
+
+    def attack(opened: dict[str, Any]) -> None:
+        session = int(opened["session"], 16)
+        sent.append(spray(agent.port, [session, session ^ 1], 1.5))
+        # and forged samples to the server, from the agent's address: a limit trip, were it
+        # believed, would fail the run
+        forged_samples.append(0)
+        for i in range(100):
+            lie = Sample(seq=2**31 + i, timestamp_ns=0,
+                         session=session if i % 2 else session ^ 1, command_seq=0,
+                         counts=(0,) * 5, limit_tripped=True)
+            rig.relay.to_server(encode(lie, secrets.token_bytes(32)))
+            rig.relay.to_server(b"QCR2 not a sample")
+            forged_samples[-1] += 1
+            time.sleep(0.002)
+
+    run, got, opened, mark = still_run(rig, attack)
     assert_still(run, got)
     link = link_event(run)
-    assert (link["garbage"], link["unauthenticated"], link["wrong_session"]) == (0, 0, 0)
+    assert link["unauthenticated"] >= 0.25 * forged_samples[-1]  # the open session's id
+    assert link["wrong_session"] >= 0.25 * forged_samples[-1]  # another one
+    assert link["garbage"] >= 0.5 * forged_samples[-1]
     client = Client(agent.port, rigkey.read(agent.key_file))
     try:
         client.hello()
@@ -280,8 +325,8 @@ def test_a_process_without_the_key_cannot_drive_the_rig_during_a_run(rig: Rig) -
     finally:
         client.close()
     foreign = counters["unauthenticated"] + counters["wrong_session"] - (
-        opened["counters"]["unauthenticated"] + opened["counters"]["wrong_session"])
-    assert foreign >= 0.5 * sent
+        opened[-1]["counters"]["unauthenticated"] + opened[-1]["counters"]["wrong_session"])
+    assert foreign >= 0.5 * sent[-1]
     assert [line["state"] for line in lines(agent)[mark:]].count("session") == 2  # run, ours
 
 
@@ -310,16 +355,15 @@ def test_a_replayed_recording_is_refused_after_the_session_and_during_a_new_one(
     assert not any(line["state"] in ("session", "commanding")
                    for line in lines(agent)[after_end:])
 
-    # during a new session: the recording is of a session the agent no longer holds
-    second_mark = len(lines(agent))
-    run_id = start(server, STILL)
-    second = wait_line(agent, "session", second_mark)
-    assert second["replaced"] == opened["session"]
-    old_after_end = second["counters"]["old"] - opened["counters"]["old"]
+    # during a new session: the recording is of a session the agent no longer holds; the
+    # requests and the first 2.4 s of commands, at the run's own pace
+    during = recording[:600]
+    run, got, sessions, second_mark = still_run(
+        rig, lambda _: replay(agent.port, during, period_s=0.004))
+    assert sessions[0]["replaced"] == opened["session"]
+    old_after_end = sessions[0]["counters"]["old"] - opened["counters"]["old"]
     assert old_after_end >= 0.5 * commands  # the replay after the session ended
-    replay(agent.port, recording)
-    run = wait_end(server, run_id)
-    assert_still(run, trace(server, run_id))
+    assert_still(run, got)
     states = [line["state"] for line in lines(agent)[second_mark:]]
     assert states.count("session") == 1  # the replayed requests opened nothing
 
@@ -329,8 +373,10 @@ def test_a_replayed_recording_is_refused_after_the_session_and_during_a_new_one(
         counters = counters_now(agent, client)
     finally:
         client.close()
-    assert counters["wrong_session"] - second["counters"]["wrong_session"] >= 0.5 * commands
-    assert counters["unauthenticated"] == second["counters"]["unauthenticated"]
+    replayed = sum(1 for d in during if d[5] == 1)
+    assert counters["wrong_session"] - sessions[-1]["counters"]["wrong_session"] >= (
+        0.5 * replayed)
+    assert counters["unauthenticated"] == sessions[0]["counters"]["unauthenticated"]
 
 
 def test_the_helpers_never_use_the_home_key(tmp_path: Path) -> None:
