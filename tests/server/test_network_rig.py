@@ -46,7 +46,7 @@ def agent(request: pytest.FixtureRequest) -> Iterator[Agent]:
 
 @pytest.fixture
 def server(tmp_path: Path, agent: Agent) -> Iterator[Server]:
-    s = Server(tmp_path / "data", rig=agent.url)
+    s = Server(tmp_path / "data", rig=agent.url, rig_key=agent.key_file)
     s.start()
     try:
         yield s
@@ -176,7 +176,7 @@ def test_the_agent_killed_fails_the_run_within_0_2_s(server: Server, agent: Agen
     assert trips and trips[0]["limit"] == "rig_watchdog"
 
     # the server carries on: an agent on the same port again, and a new run goes
-    again = Agent(*agent.options)
+    again = Agent(*agent.options, key_file=agent.key_file)
     again.port, again.url = agent.port, agent.url
     again.start()
     try:
@@ -228,7 +228,7 @@ def test_garbage_at_the_agent_is_counted_and_the_run_goes_on(
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as spray:
         for i in range(200):
             size = int(rng.integers(0, 80))
-            data = rng.bytes(size) if i % 2 else b"QCR1\x01\x01" + rng.bytes(size)
+            data = rng.bytes(size) if i % 2 else b"QCR2\x02\x01" + rng.bytes(size)
             spray.sendto(data, ("127.0.0.1", agent.port))
             time.sleep(0.002)
     run = wait_end(server, run_id)
