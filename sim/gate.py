@@ -30,10 +30,12 @@ would only add the eigenvalue 1 or α without being part of the loop.
 Passive and open-loop tests have no gains: they are stable by the passive rig, and the
 result reports the open-loop spectral radius.
 
-A network rig (sim.rigloop, docs/rig-protocol.md) acts on the sample that answered the
-previous command: its duty comes one period late. `delay_ticks=1` adds that delay, u_k =
-v_(k−1), as one more state (`_delayed`). Its Kalman estimate is taken as the state (the
-filter's own dynamics are left out).
+A network rig (sim.rigloop, docs/rig-protocol.md) acts on the sample that answered an
+earlier command: its duty comes d periods late, d = 1 when the round trip is shorter than a
+period (the answer to command k is used at tick k + 1), more on a slow link
+(`delay_ticks_of`). `delay_ticks=d` adds that delay, u_k = v_(k−d), as d more states holding
+the inputs on their way (`_delayed`). Its Kalman estimate is taken as the state (the filter's
+own dynamics are left out). `delay_margin` is the largest d at which the gains stay stable.
 """
 
 from __future__ import annotations
@@ -66,6 +68,10 @@ ComplexArray = npt.NDArray[np.complex128]
 
 STABILITY_MARGIN = 1e-9
 """stable ⇔ spectral radius < 1 − STABILITY_MARGIN."""
+
+MAX_DELAY_TICKS = 200
+"""The longest actuation delay the gate models [control periods] (the matrix grows by one
+row per tick of delay)."""
 
 _HALVINGS = 60  # a gain up to 2^60 times its stability limit still gets the limit named
 _BISECTIONS = 14  # relative resolution 2^-14 of the stability limit named in the reason
@@ -157,7 +163,7 @@ def _matrix(plant: _Plant, g: _Loop) -> FloatArray:
         return np.array(Phi)
     if g.loop == "ideal":
         if g.delay_ticks:
-            return _delayed(Phi, Gamma, np.zeros((n, n)), -K)
+            return _delayed(Phi, Gamma, np.zeros((n, n)), -K, g.delay_ticks)
         return np.asarray(Phi - np.outer(Gamma, K))
     pid = g.pid
     assert pid is not None  # _resolve sets it for the force and position loops
@@ -207,23 +213,30 @@ def _matrix(plant: _Plant, g: _Loop) -> FloatArray:
         M[i_d + 1] = y
     v *= sign
     if g.delay_ticks:
-        return _delayed(Phi, Gamma, M, v)
+        return _delayed(Phi, Gamma, M, v, g.delay_ticks)
     M[0:n, 0:n] = Phi
     M[0:n] += np.outer(Gamma, v)
     return M
 
 
-def _delayed(Phi: FloatArray, Gamma: FloatArray, M: FloatArray, v: FloatArray) -> FloatArray:
-    """The loop with the actuator one period late: the input u_k = v_(k−1), held in one more
-    state (a network rig acts on the sample that answered the previous command):
-    z' = [z, u],  x_(k+1) = Φ·x_k + Γ·u_k,  u_(k+1) = v·z_k; the controller rows of M stay."""
+def _delayed(Phi: FloatArray, Gamma: FloatArray, M: FloatArray, v: FloatArray,
+             d: int) -> FloatArray:
+    """The loop with the actuator d ≥ 1 periods late: the input u_k = v_(k−d), the inputs on
+    their way held in d more states w_1 … w_d (a network rig acts on the sample that answered
+    an earlier command):
+
+        z' = [z, w_1, …, w_d],  x_(k+1) = Φ·x_k + Γ·w_d,k,
+        w_1,(k+1) = v·z_k,  w_j,(k+1) = w_(j−1),k  (j = 2 … d);  the controller rows of M stay.
+    """
     n, size = len(Gamma), len(v)
-    out = np.zeros((size + 1, size + 1))
+    out = np.zeros((size + d, size + d))
     out[0:size, 0:size] = M
     out[0:n, 0:n] = Phi
     out[0:n, n:size] = 0.0
-    out[0:n, size] = Gamma
+    out[0:n, size + d - 1] = Gamma
     out[size, 0:size] = v
+    for j in range(1, d):
+        out[size + j, size + j - 1] = 1.0
     return out
 
 
@@ -290,7 +303,7 @@ def _resolve(scenario: Scenario, rig: RigConfig, lqr_K: Sequence[float] | FloatA
                                  "no position loop")
         position_pid = _pid_checked("position_pid", position_pid)
     rate = scenario.control_rate_hz
-    delay = validate.integer("delay_ticks", delay_ticks, 0, 1)
+    delay = validate.integer("delay_ticks", delay_ticks, 0, MAX_DELAY_TICKS)
     if ctrl == "position_pid":
         pid = position_pid if position_pid is not None else scenario.controller.gains
         return _Loop("position", ctrl, (0.0, 0.0, 0.0, 0.0), pid, rate, None, delay)
@@ -324,7 +337,8 @@ def check_gains(scenario: Scenario, rig: RigConfig, *,
     """Judge the scenario's closed loop with these gains; what is not given keeps the
     scenario's value. Raises ParameterError (naming the field) for a gain out of its bounds
     or of a kind the test does not have (force_pid with an ideal actuator, lqr_K on a
-    skyhook test). delay_ticks = 1: the actuator acts one period late (a network rig)."""
+    skyhook test). delay_ticks = d: the actuator acts d periods late (a network rig,
+    `delay_ticks_of`), 0 ≤ d ≤ MAX_DELAY_TICKS."""
     g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid,
                  delay_ticks)
     plant = _plant(rig.mechanics, rig.actuator, scenario.period_s, scenario.actuator.coil)
@@ -354,6 +368,45 @@ def check_gains(scenario: Scenario, rig: RigConfig, *,
     return GateResult(False, rho, f"closed loop unstable at {rate}: spectral radius "
                       f"{rho:.6g} ≥ 1 (eigenvalue {_complex(lam)}, {_motion(lam, g.rate_hz)}); "
                       f"{culprit}{extra}; {loops}; {_LINEAR}")
+
+
+def delay_ticks_of(round_trip_s: float, period_s: float) -> int:
+    """The actuation delay d [periods] of a network rig whose round trip is round_trip_s:
+
+        d = ⌊rtt/T⌋ + 1
+
+    Command k leaves early in tick k (at t_k plus the tick's computing time); the sample
+    that answers it (the rig's state at its arrival) comes back rtt later and is used at the
+    first tick after that, tick k + ⌊rtt/T⌋ + 1, whose duty acts from its arrival at the rig:
+    the duty acting now comes from the state d periods ago. d = 1 for any round trip shorter
+    than a period (the loop of docs/rig-protocol.md §Timing). Stated for a command sent
+    within the first T − (rtt mod T) of its tick; a later one would be a period later still.
+    """
+    rtt = validate.number("round_trip_s", round_trip_s, 0.0, 1e3)
+    period = validate.number("period_s", period_s, 0.0, 10.0, lo_open=True)
+    return math.floor(rtt / period) + 1
+
+
+def delay_margin(scenario: Scenario, rig: RigConfig, *, max_ticks: int,
+                 lqr_K: Sequence[float] | FloatArray | None = None,
+                 skyhook_c_sky_Nspm: float | None = None,
+                 force_pid: PidGains | None = None,
+                 position_pid: PidGains | None = None) -> int:
+    """The largest delay d ≤ max_ticks [periods] such that the loop with these gains (as for
+    check_gains) is stable with every actuation delay 1 … d; 0 when it is unstable already
+    one period late. A round trip rtt keeps the loop stable while delay_ticks_of(rtt, T) ≤ d,
+    i.e. rtt < d·T. Each delay is checked (stability need not be monotonic in the delay),
+    one eigenvalue problem of size ~10 + d each: about d ms for the defaults' max_ticks ~ 20.
+    A test without feedback gains (passive, open loop) returns max_ticks."""
+    top = validate.integer("max_ticks", max_ticks, 1, MAX_DELAY_TICKS)
+    g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid, 1)
+    if g.loop == "none":
+        return top
+    plant = _plant(rig.mechanics, rig.actuator, scenario.period_s, scenario.actuator.coil)
+    for d in range(1, top + 1):
+        if not _stable(plant, replace(g, delay_ticks=d)):
+            return d - 1
+    return top
 
 
 # -- the reason text ----------------------------------------------------------------------
@@ -455,7 +508,8 @@ def _describe(g: _Loop) -> str:
         where = "on the ideal actuator" if g.loop == "ideal" else "as the force demand"
         parts.append(f"state feedback K = [{gains}] (N/m, N·s/m, N/m, N·s/m) {where}")
     if g.delay_ticks:
-        parts.append("the actuator one period late (a network rig; its state estimate is "
+        late = ("one period" if g.delay_ticks == 1 else f"{g.delay_ticks} periods")
+        parts.append(f"the actuator {late} late (a network rig; its state estimate is "
                      "taken as the state)")
     return "; ".join(parts)
 

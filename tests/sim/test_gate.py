@@ -14,7 +14,15 @@ import numpy as np
 import pytest
 
 from sim.errors import ParameterError
-from sim.gate import GateResult, check_gains, closed_loop_matrix, continuous_closed_loop_poles
+from sim.gate import (
+    MAX_DELAY_TICKS,
+    GateResult,
+    check_gains,
+    closed_loop_matrix,
+    continuous_closed_loop_poles,
+    delay_margin,
+    delay_ticks_of,
+)
 from sim.linear import design_model
 from sim.lqr import WEIGHT_SETS, LqrWeights, design_lqr
 from sim.params import Actuator, RigConfig, Sensors
@@ -372,7 +380,83 @@ def test_one_period_of_delay_is_one_more_state_holding_the_input() -> None:
     expected = np.sort_complex(np.append(np.linalg.eigvals(Phi), 0.0))
     np.testing.assert_allclose(eig, expected, atol=1e-12)
     with pytest.raises(ParameterError, match="delay_ticks"):
-        check_gains(scenario, RIG, delay_ticks=2)
+        check_gains(scenario, RIG, delay_ticks=MAX_DELAY_TICKS + 1)
+    with pytest.raises(ParameterError, match="delay_ticks"):
+        check_gains(scenario, RIG, delay_ticks=-1)
+
+
+def test_d_periods_of_delay_are_d_states_shifting_the_input() -> None:
+    scenario = scenario_from_mapping(preset("bump-lqr"))
+    K = scenario.controller.gain(RIG.mechanics)
+    late = closed_loop_matrix(scenario, RIG, delay_ticks=3)
+    assert late.shape == (7, 7)
+    np.testing.assert_allclose(late[4, 0:4], -K)  # w_1 ← −K·x_k
+    assert late[5, 4] == 1.0 and late[6, 5] == 1.0  # w_2 ← w_1, w_3 ← w_2
+    assert np.all(late[0:4, 4:6] == 0.0)  # the plant sees only the oldest input, w_3
+    np.testing.assert_allclose(late[0:4, 6], closed_loop_matrix(scenario, RIG,
+                                                                delay_ticks=1)[0:4, 4])
+    # no feedback: the plant's eigenvalues and d zeros
+    passive = closed_loop_matrix(scenario, RIG, lqr_K=[0.0, 0.0, 0.0, 0.0], delay_ticks=3)
+    eig = np.sort_complex(np.linalg.eigvals(passive))
+    Phi = late[0:4, 0:4]
+    expected = np.sort_complex(np.append(np.linalg.eigvals(Phi), [0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(eig, expected, atol=1e-5)  # a triple 0 is found to ~ε^(1/3)
+
+
+def _delayed_run(scenario: Scenario, d: int, ticks: int) -> float:
+    """|x| after `ticks` of x_(k+1) = Φ·x_k − Γ·K·x_(k−d) from x_0 = e_0, iterated directly
+    (an input buffer, not the gate's matrix), relative to |x_0|."""
+    M = closed_loop_matrix(scenario, RIG, delay_ticks=1)
+    Phi, Gamma = M[0:4, 0:4], M[0:4, 4]
+    K = scenario.controller.gain(RIG.mechanics)
+    x = np.array([1e-3, 0.0, 0.0, 0.0])
+    inputs = [0.0] * d
+    for _ in range(ticks):
+        inputs.append(float(-K @ x))
+        x = Phi @ x + Gamma * inputs.pop(0)
+    return float(np.linalg.norm(x) / 1e-3)
+
+
+def test_the_delay_margin_is_where_a_directly_iterated_loop_starts_to_grow() -> None:
+    """Ideal LQR at 200 Hz (few periods of margin): stable (decaying) at the margin, growing
+    one period beyond it, in a loop iterated with an input buffer."""
+    s = scenario_from_mapping({**preset("bump-lqr"), "control_rate_hz": 200.0})
+    margin = delay_margin(s, RIG, max_ticks=MAX_DELAY_TICKS)
+    assert 1 <= margin < 30, margin
+    assert check_gains(s, RIG, delay_ticks=margin).stable
+    assert not check_gains(s, RIG, delay_ticks=margin + 1).stable
+    assert _delayed_run(s, margin, 20000) < 1e-6
+    assert _delayed_run(s, margin + 1, 20000) > 100.0  # ρ = 1.0002: e^4.4 in 20000 ticks
+    assert delay_margin(s, RIG, max_ticks=1) == 1  # capped
+    with pytest.raises(ParameterError, match="max_ticks"):
+        delay_margin(s, RIG, max_ticks=0)
+
+
+def test_the_thesis_gains_delay_margins_on_a_network_rig() -> None:
+    """The preset LQR through the coil stays stable up to 6 periods of delay at 1 kHz (round
+    trips under 6 ms); a test without feedback gains has no delay limit but the cap."""
+    coil = scenario_from_mapping(preset("bump-lqr-actuator"))
+    assert delay_margin(coil, RIG, max_ticks=50) == 6
+    assert not check_gains(coil, RIG, delay_ticks=7).stable
+    assert "7 periods late" in check_gains(coil, RIG, delay_ticks=7).reason
+    # a softer force loop tolerates more delay; a live change is judged with its own gains
+    assert delay_margin(coil, RIG, max_ticks=50, force_pid=PidGains(0.2, 10.0, 0.0)) > 6
+    passive = scenario_from_mapping(preset("open-loop-5hz"))
+    assert delay_margin(passive, RIG, max_ticks=17) == 17
+
+
+@pytest.mark.parametrize(("rtt_s", "period_s", "ticks"), [
+    (0.0, 1e-3, 1), (0.3e-3, 1e-3, 1), (0.999e-3, 1e-3, 1), (1.0e-3, 1e-3, 2),
+    (32e-3, 1e-3, 33), (31.5e-3, 1e-3, 32), (4.9e-3, 5e-3, 1), (12e-3, 5e-3, 3)])
+def test_delay_ticks_of_a_round_trip(rtt_s: float, period_s: float, ticks: int) -> None:
+    assert delay_ticks_of(rtt_s, period_s) == ticks
+
+
+def test_delay_ticks_of_refuses_bad_input() -> None:
+    with pytest.raises(ParameterError, match="round_trip_s"):
+        delay_ticks_of(-1e-3, 1e-3)
+    with pytest.raises(ParameterError, match="period_s"):
+        delay_ticks_of(1e-3, 0.0)
 
 
 def test_the_delay_lowers_the_force_loops_limit_and_the_reason_says_so() -> None:
