@@ -305,7 +305,8 @@ class Limits(_Validated):
 
 @dataclass(frozen=True)
 class Link(_Validated):
-    """The network rig's link (docs/rig-protocol.md): both watchdogs and the handshake."""
+    """The network rig's link (docs/rig-protocol.md): both watchdogs, the handshake, and the
+    limits of the link's quality (server.linkhealth, docs/safety.md §Link quality)."""
 
     SECTION = "link"
 
@@ -323,6 +324,28 @@ class Link(_Validated):
         1.0, "s", "how long a run start waits for the agent's hello and first sample",
         lo=0.0, hi=30.0, lo_open=True, source="estimate",
     )
+    max_rtt_ms: float = _p(
+        20.0, "ms", "the server refuses a run, or trips it, when the link's median round "
+        "trip (at the start, or over the last window_s) exceeds this; a command not answered "
+        "within it counts as lost (loopback and a LAN answer in well under 1 ms)",
+        lo=0.0, hi=1000.0, lo_open=True, source="estimate",
+    )
+    max_loss_fraction: float = _p(
+        0.2, "1", "the server trips a run when more than this fraction of the commands of "
+        "the last window_s got no answer (losing 5 % each way loses about 10 %)",
+        lo=0.0, hi=1.0, lo_open=True, source="estimate",
+    )
+    window_s: float = _p(
+        1.0, "s", "the sliding window of the round-trip and loss figures; no link trip "
+        "before half of it has passed", lo=0.01, hi=60.0, source="estimate",
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.window_s * 1e3 < 2.0 * self.max_rtt_ms:
+            raise ParameterError("link.window_s", f"must be at least twice link.max_rtt_ms "
+                                 f"({2e-3 * self.max_rtt_ms:g} s: loss is judged on commands "
+                                 f"older than max_rtt_ms), got {self.window_s:g}")
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sim.errors import ParameterError
-from sim.params import Limits, Mechanics, RigConfig
+from sim.params import Limits, Link, Mechanics, RigConfig
 
 
 def test_defaults_are_the_thesis_values() -> None:
@@ -38,6 +38,12 @@ def test_static_deflections_are_m_g_over_k() -> None:
         ({"limits": {"force_limit_N": 0.0}}, r"limits\.force_limit_N: must be > 0"),
         ({"motor": {}}, r"motor: is not a rig-file section"),
         ({"rig": {"gravity_m_per_s2": float("nan")}}, r"rig\.gravity_m_per_s2: must be finite"),
+        ({"link": {"max_loss_fraction": 0.0}}, r"link\.max_loss_fraction: must be > 0 and <= 1"),
+        ({"link": {"max_loss_fraction": 1.5}}, r"link\.max_loss_fraction: must be > 0 and <= 1"),
+        ({"link": {"max_rtt_ms": -1}}, r"link\.max_rtt_ms: must be > 0 and <= 1000"),
+        ({"link": {"window_s": 0.001}}, r"link\.window_s: must be >= 0\.01 and <= 60"),
+        ({"link": {"window_s": 0.03}},
+         r"link\.window_s: must be at least twice link\.max_rtt_ms \(0\.04 s.*got 0\.03"),
     ],
 )
 def test_bad_rig_values_name_the_field_and_the_range(values: dict, message: str) -> None:
@@ -61,3 +67,10 @@ def test_describe_lists_every_parameter_with_unit_and_source() -> None:
     assert coil["force_constant_N_per_A"]["source"] == "estimate"
     assert coil["force_constant_N_per_A"]["unit"] == "N/A"
     assert all(r["unit"] is not None and r["doc"] for section in rows.values() for r in section)
+
+
+def test_the_link_quality_limits_default_and_override() -> None:
+    link = Link()
+    assert (link.max_rtt_ms, link.max_loss_fraction, link.window_s) == (20.0, 0.2, 1.0)
+    tight = RigConfig.from_mapping({"link": {"max_rtt_ms": 5, "window_s": 0.5}}).link
+    assert (tight.max_rtt_ms, tight.max_loss_fraction, tight.window_s) == (5.0, 0.2, 0.5)
