@@ -18,7 +18,14 @@ from server.hub import StreamHub
 from server.pump import Pump
 from server.settings import Settings
 from server.store import Store
-from server.worker import LoopWorker, RigUnavailable, WorkerBusy, WorkerError
+from server.worker import (
+    LoopStats,
+    LoopWorker,
+    RigRefused,
+    RigUnavailable,
+    WorkerBusy,
+    WorkerError,
+)
 from sim.errors import ParameterError
 from sim.params import RigConfig
 from sim.scenario import Scenario, scenario_from_mapping
@@ -34,7 +41,10 @@ class Rig:
         self.store = Store(settings.data)
         self.hub = StreamHub(limit=settings.client_queue_frames)
         self.network = settings.rig != "sim"
-        self.delay_ticks = 1 if self.network else 0  # the gate's model of the rig (sim.gate)
+        # the gate's model of the rig (sim.gate): a network rig acts at least one period
+        # late; a run measures its link's delay (server.netrun) and reports it in LoopStats
+        self.delay_ticks = 1 if self.network else 0
+        self._measured_delay_ticks: int | None = None  # the live run's, from its LoopStats
         self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s,
                                  rig_url=settings.rig if self.network else None)
         self.worker.start()
@@ -73,7 +83,8 @@ class Rig:
                 raise ParameterError("pace", "a network rig runs in real time: use realtime")
             from sim.gate import check_gains
 
-            # real hardware: the test's own gains must be stable with the rig's delay too
+            # real hardware: the test's own gains must be stable with the rig's least delay;
+            # the loop judges them again with the delay it measures (RigRefused below)
             verdict = check_gains(validated, self.config, delay_ticks=self.delay_ticks)
             if not verdict.stable:
                 raise HTTPException(409, f"the gate refuses this test on the network rig: "
@@ -93,6 +104,9 @@ class Rig:
             except WorkerBusy as exc:
                 self.store.finish(run_id, "failed", None, "the rig was busy")
                 raise HTTPException(409, str(exc)) from exc
+            except RigRefused as exc:  # the measured link is too slow for these gains
+                self.store.finish(run_id, "failed", None, str(exc))
+                raise HTTPException(409, str(exc)) from exc
             except RigUnavailable as exc:  # the agent is not there, or does not fit
                 self.store.finish(run_id, "failed", None, str(exc))
                 raise HTTPException(503, str(exc)) from exc
@@ -102,6 +116,7 @@ class Rig:
                                     "the server") from exc
             self._live = (run_id, validated)
             self._live_gains = {}
+            self._measured_delay_ticks = None
         return {"id": run_id, "status": "queued"}
 
     def stop_run(self, run_id: int) -> dict[str, Any]:
@@ -120,7 +135,7 @@ class Rig:
         return {"status": "estopped" if live else "idle", "run": live[0] if live else None}
 
     def change_gains(self, run_id: int, loop: str, gains: dict[str, Any]) -> dict[str, Any]:
-        from sim.gate import check_gains
+        from sim.gate import MAX_DELAY_TICKS, check_gains
         from sim.pid import PidGains
 
         with self._lock:
@@ -143,9 +158,12 @@ class Rig:
             applied = {"K": K}
         else:
             kwargs["skyhook_c_sky_Nspm"] = gains["c_sky_Nspm"]
-        # the gate judges the loop as it will be: earlier live changes, then this one
+        # the gate judges the loop as it will be: earlier live changes, then this one, with
+        # the delay the loop measures now (the loop trips the run should it grow beyond the
+        # new gains' delay margin)
+        delay = max(self.delay_ticks, self._measured_delay_ticks or 0)
         verdict = check_gains(scenario, self.config, **{**self._live_gains, **kwargs},
-                              delay_ticks=self.delay_ticks)
+                              delay_ticks=min(delay, MAX_DELAY_TICKS))
         if not verdict.stable:
             raise HTTPException(409, verdict.reason)
         try:
@@ -166,6 +184,10 @@ class Rig:
     def _on_message(self, message: object) -> None:
         from server.worker import RunEnded
 
+        if isinstance(message, LoopStats) and message.link is not None:
+            live = self._live
+            if live is not None and live[0] == message.run_id:
+                self._measured_delay_ticks = int(message.link["delay_ticks"])
         if isinstance(message, RunEnded):
             with self._lock:
                 if self._live is not None and self._live[0] == message.run_id:

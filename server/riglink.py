@@ -5,7 +5,8 @@ Used by the loop process only (server.worker), once per run:
     link = RigLink(host, port, calibration, agent_watchdog_ms)
     values = link.handshake(timeout_s)        # hello + first sample, channels checked
     every tick:  sample = link.receive()      # the newest valid sample since the last tick
-                 link.send(duty, enable, estop, road_m)
+                 link.answers                 # (command_seq, round trip) of every one
+                 seq = link.send(duty, enable, estop, road_m)
     link.close()
 
 Nothing here blocks: the socket is non-blocking and `receive` drains whatever arrived. Each
@@ -118,6 +119,9 @@ class RigLink:
         self.waiting_since_s: float | None = None
         """When the oldest command still without any sample after it was sent
         (time.perf_counter()); None when a sample came after every command."""
+        self.answers: list[tuple[int, float]] = []
+        """(command_seq, round trip [s]) of every timed sample accepted, in order; the
+        caller empties it (server.netrun feeds server.linkhealth)."""
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         with contextlib.suppress(AttributeError, OSError):  # not Linux: stamped on reading
@@ -148,8 +152,9 @@ class RigLink:
     # -- sending --------------------------------------------------------------------------
 
     def send(self, duty: float, enable: bool, estop: bool = False,
-             road_m: float | None = None, hello: bool = False) -> None:
-        """One command (never blocks; a full socket buffer or a refused port drops it)."""
+             road_m: float | None = None, hello: bool = False) -> int:
+        """One command (never blocks; a full socket buffer or a refused port drops it); its
+        sequence number."""
         self._seq = (self._seq + 1) % 2**32
         now = time.time_ns() * 1e-9  # the clock of the kernel's receive stamps
         command = rp.Command(seq=self._seq, timestamp_ns=time.monotonic_ns(),
@@ -163,6 +168,7 @@ class RigLink:
         self.counters.commands_sent += 1
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
             self._sock.send(rp.encode(command))
+        return self._seq
 
     # -- receiving ------------------------------------------------------------------------
 
@@ -206,7 +212,9 @@ class RigLink:
         sent = self._sent_at[message.command_seq % SEND_RING]
         if np.isfinite(sent):
             c.answered += 1
-            c.rtt.add(max(0.0, arrived_ns * 1e-9 - float(sent)))
+            rtt = max(0.0, arrived_ns * 1e-9 - float(sent))
+            c.rtt.add(rtt)
+            self.answers.append((message.command_seq, rtt))
             self._sent_at[message.command_seq % SEND_RING] = np.nan
         self.last_sample_s = now
         self.waiting_since_s = None

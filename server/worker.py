@@ -65,8 +65,10 @@ Messages (frozen dataclasses, picklable), in the order the loop sent them:
   ("gain_change", "estop" with the press-to-tick "latency_ms", "trip"). An event is sent
   before the Rows that hold its index. The end of a run is RunEnded, not an Event.
 - LoopStats(run_id, pace, rate_hz, ticks, lateness_p50_ms, lateness_p99_ms, lateness_max_ms,
-  overruns, achieved_hz, realtime_priority, final): over the whole run so far, every
-  STATS_INTERVAL_S of wall time and once at the end (final=True). rate_hz is the control
+  overruns, achieved_hz, realtime_priority, final, link): over the whole run so far, every
+  STATS_INTERVAL_S of wall time (a network run's first at its first tick) and once at the
+  end (final=True). link: a network run's link figures (server.netrun.link_summary), else
+  None. rate_hz is the control
   rate, achieved_hz ticks per wall second; lateness is 0 in a fast run.
 - RunEnded(run_id, status, metrics, error, trip): status finished | stopped | estopped (an
   e-stop, or a limit trip with its trip dict) | failed (a diverging state, or the loop
@@ -93,7 +95,7 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from server.lateness import Lateness
-from server.netrun import NetworkRun
+from server.netrun import LinkRefusedError, NetworkRun
 from server.pipes import Inbox, Outbox
 from server.realtime import set_realtime_priority
 from server.riglink import RigLink, RigLinkError, parse_rig_url
@@ -136,6 +138,11 @@ class NoRun(WorkerError):  # noqa: N818 (the names the web side uses)
 
 class RigUnavailable(WorkerError):  # noqa: N818 (the names the web side uses)
     """The network rig does not answer, or its channels do not fit the rig file."""
+
+
+class RigRefused(WorkerError):  # noqa: N818 (the names the web side uses)
+    """The network rig's link is too slow for this test: the gate, with the measured delay,
+    or link.max_rtt_ms refused it (server.netrun); nothing was driven."""
 
 
 class WorkerGone(WorkerError):  # noqa: N818 (the names the web side uses)
@@ -400,7 +407,7 @@ class LoopWorker:
 
 
 def _link_summary(run: NetworkRun) -> dict[str, Any]:
-    return dict(run.link.summary(run.stale_ticks))
+    return run.link_summary()
 
 
 def _answer(status: str, value: Any) -> Any:
@@ -409,7 +416,7 @@ def _answer(status: str, value: Any) -> Any:
     if status == "parameter":
         raise ParameterError(*value)
     raise {"busy": WorkerBusy, "norun": NoRun, "expired": WorkerBusy,
-           "rig": RigUnavailable}.get(status, WorkerError)(value)
+           "rig": RigUnavailable, "refused": RigRefused}.get(status, WorkerError)(value)
 
 
 def _gain_payload(loop: str, gains: Mapping[str, Any], rig: RigConfig) -> Any:
@@ -539,6 +546,9 @@ class _Loop:
         except RigLinkError as exc:
             self.reply(request_id, "rig", str(exc))
             return
+        except LinkRefusedError as exc:
+            self.reply(request_id, "refused", str(exc))
+            return
         except Exception as exc:  # e.g. an LQR design that fails on this rig
             self.reply(request_id, "error", f"{type(exc).__name__}: {exc}")
             return
@@ -589,7 +599,9 @@ class _Loop:
                                 t0))
         self.out.flush()
         sent_rows = sent_events = k = 0
-        next_stats = t0 + STATS_INTERVAL_S
+        # a network run's first stats at once: its link's measured delay (server.rig gates
+        # live gains with it)
+        next_stats = t0 + (0.0 if isinstance(sim, NetworkRun) else STATS_INTERVAL_S)
         ending: str | None = None
         while not sim.done and ending is None:
             due = t0 + k * period

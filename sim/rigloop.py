@@ -189,11 +189,12 @@ class MeasuredLoop(ControlLoop):
             self.status = "finished"
         return row
 
-    def fail(self, reason: str) -> None:
-        """End the run as failed (e.g. the rig's watchdog), with a trip event; duty 0."""
+    def fail(self, reason: str, limit: str = "rig_watchdog", **details: float) -> None:
+        """End the run as failed (the rig's watchdog, a bad link: `limit` names which), with
+        a trip event carrying the reason and any details; duty 0."""
         self.status = "failed"
         self.failure = reason
         self.duty = 0.0
         self.driver_enabled = False
         self.events.append({"kind": "trip", "index": self.tick, "t": self.tick * self.period,
-                            "limit": "rig_watchdog", "reason": reason})
+                            "limit": limit, "reason": reason, **details})
