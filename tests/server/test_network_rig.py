@@ -8,6 +8,7 @@ thesis's bump with LQR through the voice coil, on the estimated state.
 from __future__ import annotations
 
 import io
+import re
 import socket
 import time
 from collections.abc import Iterator
@@ -293,3 +294,79 @@ def test_live_gains_tune_the_network_rig(server: Server, agent: Agent) -> None:
     assert [e["index"] for e in changes] == [ok.json()["index"], lqr.json()["index"]]
     got = trace(server, run_id)
     assert len(got["t"]) == run["n_samples"]  # and the trace goes on through both changes
+
+
+# -- link quality: the gate with the measured delay, the link's trips (docs/safety.md) --------
+
+
+@pytest.mark.agent_options("--delay-ms", "30")
+def test_a_30_ms_link_is_refused_by_the_gate_for_the_preset_gains(
+        server: Server, agent: Agent) -> None:
+    """Round trip ~32 ms: the actuator 33 periods late, where the preset LQR through the coil
+    is unstable (stable up to 6 periods): 409 with the gate's reason, the run stored failed,
+    nothing driven."""
+    r = server.post("/api/runs", json={"scenario": bump()})
+    assert r.status_code == 409, r.text
+    detail = r.json()["detail"]
+    assert "the gate refuses this test with the measured link delay" in detail, detail
+    found = re.search(r"round trip is ([0-9.]+) ms .* acts ([0-9]+) periods late, and its "
+                      r"gains are stable only up to 6 ", detail)
+    assert found is not None, detail
+    rtt_ms, late = float(found.group(1)), int(found.group(2))
+    assert 30.0 <= rtt_ms < 300.0 and late == int(rtt_ms) + 1, detail
+    assert "closed loop unstable" in detail
+    (listed, *_) = server.get("/api/runs").json()
+    run = server.get(f"/api/runs/{listed['id']}").json()
+    assert run["status"] == "failed" and run["error"] == detail
+    assert run["n_samples"] == 0
+    # a passive test has no gains to destabilise: the rig file's link.max_rtt_ms refuses it
+    passive = preset("bump-passive")
+    passive["actuator"] = {"kind": "voice_coil"}
+    r = server.post("/api/runs", json={"scenario": passive})
+    assert r.status_code == 409 and "beyond link.max_rtt_ms = 20" in r.json()["detail"], r.text
+
+
+@pytest.mark.agent_options("--drop", "0.2", "--seed", "11")
+def test_twenty_percent_loss_trips_the_run_with_a_loss_reason(
+        server: Server, agent: Agent) -> None:
+    """20 % each way: about 36 % of the commands get no answer; the run fails with a
+    link_loss trip once half the window (0.5 s) has passed, the agent is sent an e-stop."""
+    run = wait_end(server, start(server, bump(10.0)))
+    assert run["status"] == "failed", run
+    assert run["error"].startswith("link loss ") and "exceeds link.max_loss_fraction = 20 %" \
+        in run["error"], run["error"]
+    (trip,) = [e for e in run["events"] if e["kind"] == "trip"]
+    assert trip["limit"] == "link_loss" and 0.2 < trip["value"] < 0.6, trip
+    assert trip["reason"] == run["error"]
+    assert 400 < run["n_samples"] < 10001  # no trip before half the window; long before the end
+    link = link_event(run)
+    assert link["trip"] == run["error"]
+    assert link["max_loss_fraction"] == 0.2 and link["window_s"] == 1.0
+    assert link["window_loss"] > 0.2
+    agent.wait_for("estop", 5.0)  # the agent was told: driver off
+
+
+@pytest.mark.agent_options("--delay-ms", "2")
+def test_live_gains_are_gated_with_the_measured_delay(server: Server, agent: Agent) -> None:
+    """Round trip ~2.3 ms: 3 periods of delay (the preset gains are stable up to 6). A force
+    kp of 0.7 V/N is stable one period late but not two: refused with the measured delay;
+    softer gains raise the delay margin the loop reports."""
+    run_id = start(server, bump(5.0))
+    wait_samples(server, run_id, 300)
+    link = server.get("/api/stats").json()["loop"]["link"]
+    assert link["delay_ticks"] >= 3 and link["delay_margin_ticks"] == 6, link
+    assert link["start_rtt_ms"] >= 2.0 and link["delay_limit_ms"] == pytest.approx(6.0)
+    late = server.patch(f"/api/runs/{run_id}/gains",
+                        {"force_pid": {"kp": 0.7, "ki": 40.0, "kd": 0.0}})
+    assert late.status_code == 409 and "periods late" in late.json()["detail"], late.text
+    soft = server.patch(f"/api/runs/{run_id}/gains",
+                        {"force_pid": {"kp": 0.2, "ki": 10.0, "kd": 0.0}})
+    assert soft.status_code == 200, soft.text
+    deadline = time.monotonic() + 10.0
+    while (margin := server.get("/api/stats").json()["loop"]["link"]["delay_margin_ticks"]) \
+            == 6:
+        assert time.monotonic() < deadline, "the loop did not report the new margin"
+        time.sleep(0.05)
+    assert margin > 6
+    server.post(f"/api/runs/{run_id}/stop")
+    assert wait_end(server, run_id)["status"] == "stopped"
