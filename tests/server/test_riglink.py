@@ -102,6 +102,26 @@ def test_handshake_then_the_newest_sample_wins(link: RigLink,
     assert link.receive() is None
 
 
+def test_every_timed_answer_is_reported_with_its_command(link: RigLink,
+                                                         rig_socket: socket.socket) -> None:
+    """Not only the newest sample of a tick: server.linkhealth needs every answer."""
+    peer = link.local_address
+    rig_socket.sendto(hello(), peer)
+    rig_socket.sendto(sample(1, 1), peer)
+    link.handshake(1.0)
+    assert [seq for seq, _ in link.answers] == [1]
+    link.answers.clear()
+    assert [link.send(0.0, True) for _ in range(3)] == [2, 3, 4]
+    rig_socket.sendto(sample(2, 2), peer)
+    rig_socket.sendto(sample(3, 4), peer)
+    rig_socket.sendto(sample(3, 3), peer)  # the same sample number again: old, not timed
+    time.sleep(0.05)
+    got = link.receive()
+    assert got is not None and got.sample.command_seq == 4
+    assert [seq for seq, _ in link.answers] == [2, 4]
+    assert all(0.0 <= rtt < 1.0 for _, rtt in link.answers)
+
+
 def test_channels_in_another_order_are_mapped_by_name(link: RigLink,
                                                       rig_socket: socket.socket) -> None:
     peer = link.local_address
