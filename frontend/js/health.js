@@ -1,8 +1,10 @@
-// Loop and stream health, small, in the top bar: the control loop's rate, how late its ticks
-// started (p99 and max), overruns, on a network rig the link (round trip p99, ticks without a
-// fresh sample, commands never answered), and the frames the server dropped for slow clients, from
+// Loop and stream health, small, in the top bar: on a network rig first the link (a link
+// trip's reason; the windowed median round trip and loss against the limits the server
+// reports, ticks without a fresh sample), then the control loop's rate, how late its ticks
+// started (p99 and max), overruns, and the frames the server dropped for slow clients, from
 // the stream's stats messages (and GET /api/stats once at load). Samples this page missed
-// (a gap in the frame indices) are counted by the stream and shown beside them.
+// (a gap in the frame indices) are counted by the stream and shown beside them. The page
+// computes nothing: every figure and limit is the server's (docs/api.md, loop.link).
 
 import { fmt } from "./dom.js";
 
@@ -10,6 +12,18 @@ import { fmt } from "./dom.js";
 function ms(v) {
   if (v === null || v === undefined) return "–";
   return v < 0.001 ? "<0.001 ms" : `${Number(v.toFixed(3))} ms`;
+}
+
+/** A fraction as a percentage, three significant digits. */
+function pct(v) {
+  if (v === null || v === undefined) return "–";
+  return `${Number((v * 100).toPrecision(3))} %`;
+}
+
+/** The round trip the link may not reach: the gains' delay limit if the server gave one
+ * (it is below max_rtt_ms), else the rig file's max_rtt_ms. */
+function rttLimit(link) {
+  return link.delay_limit_ms ?? link.max_rtt_ms;
 }
 
 export class Health {
@@ -34,23 +48,28 @@ export class Health {
     const clients = this.stats?.clients ?? [];
     const dropped = clients.reduce((sum, c) => sum + (c.frames_dropped ?? 0), 0);
     const parts = [];
+    const link = loop?.link;
+    if (link) {
+      if (link.trip) parts.push(`link trip: ${link.trip}`);
+      parts.push(`link rtt ${ms(link.window_rtt_p50_ms)} (limit ${ms(rttLimit(link))})`);
+      parts.push(`loss ${pct(link.window_loss)} (limit ${pct(link.max_loss_fraction)})`);
+      parts.push(`stale ${link.stale_ticks}`);
+    }
     if (!loop || loop.rate_hz === null || loop.rate_hz === undefined) {
       parts.push("loop: no run yet");
     } else {
       parts.push(`loop ${fmt(loop.rate_hz)} Hz`);
       parts.push(`late p99 ${ms(loop.lateness_p99_ms)}, max ${ms(loop.lateness_max_ms)}`);
       parts.push(`overruns ${loop.overruns}`);
-      if (loop.link) {
-        parts.push(`rig rtt p99 ${ms(loop.link.rtt_p99_ms)}, stale ${loop.link.stale_ticks}, lost ${loop.link.lost}`);
-      }
     }
     parts.push(`dropped frames ${dropped}`);
     if (this.lost > 0) parts.push(`missed here ${this.lost} samples`);
     this.node.textContent = parts.join(" · ");
-    const link = loop?.link;
+    const tripped = Boolean(link?.trip);
     const warn = (loop?.overruns ?? 0) > 0 || dropped > 0 || this.lost > 0
       || (link ? link.stale_ticks > 0 || link.garbage > 0 : false);
-    this.node.classList.toggle("warn", warn);
+    this.node.classList.toggle("bad", tripped);
+    this.node.classList.toggle("warn", warn && !tripped);
     const detail = loop ? [
       `pace ${loop.pace ?? "–"}, ticks ${loop.ticks}, achieved ${fmt(loop.achieved_hz, 6)} Hz`,
       `lateness p50 ${ms(loop.lateness_p50_ms)}, p99 ${ms(loop.lateness_p99_ms)}, max ${ms(loop.lateness_max_ms)}`,
@@ -59,6 +78,10 @@ export class Health {
         `network rig: ${link.commands_sent} commands, ${link.samples_received} samples, ${link.lost} never answered`,
         `  ${link.stale_ticks} ticks without a fresh sample, ${link.samples_old} late or duplicated, ${link.garbage} garbage`,
         `  round trip p50 ${ms(link.rtt_p50_ms)}, p99 ${ms(link.rtt_p99_ms)}, max ${ms(link.rtt_max_ms)}`,
+        `  last ${link.window_s} s: round trip p50 ${ms(link.window_rtt_p50_ms)}, p99 ${ms(link.window_rtt_p99_ms)}, max ${ms(link.window_rtt_max_ms)}; loss ${pct(link.window_loss)} (${link.window_lost} of ${link.window_commands} commands)`,
+        `  delay ${link.delay_ticks} periods (start probe ${ms(link.start_rtt_ms)}); the gains are stable up to ${link.delay_margin_ticks} periods`,
+        `  limits: round trip ${ms(rttLimit(link))} (link.max_rtt_ms ${link.max_rtt_ms}), loss ${pct(link.max_loss_fraction)} (link.max_loss_fraction)`,
+        ...(link.trip ? [`  trip: ${link.trip}`] : []),
       ] : []),
       ...clients.map((c) => `stream client ${c.id}: ${c.frames_sent} frames sent, ${c.frames_dropped} dropped`),
     ] : [];
