@@ -283,10 +283,13 @@ def test_live_gains_tune_the_network_rig(server: Server, agent: Agent) -> None:
     refused = server.patch(f"/api/runs/{run_id}/gains",
                            {"force_pid": {"kp": 5000.0, "ki": 40.0, "kd": 0.0}})
     assert refused.status_code == 409 and "unstable" in refused.json()["detail"]
-    # stable in simulation (up to 1.70 V/N) but not with the rig's period of delay (0.94 V/N)
+    # stable in simulation (up to 1.70 V/N) but not with the rig's period of delay (0.94 V/N;
+    # the measured delay: one period on loopback, more if the machine is slow to answer)
     late = server.patch(f"/api/runs/{run_id}/gains",
                         {"force_pid": {"kp": 1.2, "ki": 40.0, "kd": 0.0}})
-    assert late.status_code == 409 and "one period late" in late.json()["detail"], late.text
+    assert late.status_code == 409, late.text
+    assert re.search(r"the actuator (one period|\d+ periods) late", late.json()["detail"]), \
+        late.text
     server.post(f"/api/runs/{run_id}/stop")
     run = wait_end(server, run_id)
     assert run["status"] == "stopped"
