@@ -4,8 +4,9 @@
 changes, e-stop, events), so the loop process drives it with the same code.
 
 At the start, after the handshake, the link is probed: PROBE_COMMANDS commands with the
-driver disabled, one per control period, and the median of their round trips is the link's
-delay (then a second handshake: the held sample is fresh, every command has its answer).
+driver disabled, one per control period (at most 1 ms apart), and the median of their round
+trips is the link's delay (then a second handshake: the held sample is fresh, every command
+has its answer).
 The gate (sim.gate) judges the test's gains with the actuation delay that round trip makes,
 d = ⌊rtt/T⌋ + 1 periods (sim.gate.delay_ticks_of), and computes the gains' delay margin:
 the largest d (up to the one link.max_rtt_ms makes) at which they are stable. A delay beyond
@@ -52,6 +53,8 @@ from sim.scenario import Scenario
 FINAL_COMMANDS = 3
 PROBE_COMMANDS = 50
 """Driver-disabled commands sent at the start to measure the round trip."""
+PROBE_PACE_S = 1e-3
+"""The probe sends a command every control period, at most this long apart."""
 CHECK_TICKS = 10
 """The link's health is judged every this many ticks (a verdict takes ~0.1 ms)."""
 REASON_TICKS = 100
@@ -100,10 +103,11 @@ class NetworkRun(MeasuredLoop):
     # -- the start: probe, gate ---------------------------------------------------------
 
     def _probe(self, timeout_s: float) -> tuple[float, int]:
-        """Send PROBE_COMMANDS driver-disabled commands one period apart and wait for their
-        answers (all, or none more for 2·link.max_rtt_ms, or timeout_s after the last);
-        (median round trip [s], answers)."""
-        link, probe = self.link, set()
+        """Send PROBE_COMMANDS driver-disabled commands a period (at most PROBE_PACE_S) apart
+        and wait for their answers (all, or none more for 2·link.max_rtt_ms, or timeout_s
+        after the last); (median round trip [s], answers)."""
+        link = self.link
+        probe: set[int] = set()
         link.answers.clear()
         rtts: list[float] = []
         quiet_s = 2.0 * self.health.max_rtt_s
@@ -123,13 +127,13 @@ class NetworkRun(MeasuredLoop):
             probe.add(link.send(0.0, False))
             last_send = time.perf_counter()
             take()
-            time.sleep(self.period)
+            time.sleep(min(self.period, PROBE_PACE_S))
         deadline = last_send + timeout_s
         while probe and (now := time.perf_counter()) < deadline:
             if rtts and now - max(last_answer, last_send) > quiet_s:
                 break
             take()
-            time.sleep(min(self.period, 1e-3))
+            time.sleep(PROBE_PACE_S)
         if not rtts:
             host, port = link.address
             raise RigLinkError(f"the rig at udp://{host}:{port} answered the hello but none "
@@ -161,7 +165,7 @@ class NetworkRun(MeasuredLoop):
                 f"{margin} ({self._limit_text(margin)}){why}")
         if rtt > self.health.max_rtt_s:
             raise LinkRefusedError(f"{measured}, beyond link.max_rtt_ms = "
-                              f"{self.health.max_rtt_s * 1e3:g}")
+                                   f"{self.health.max_rtt_s * 1e3:g}")
         self._set_delay_limit(margin)
         return margin
 

@@ -67,9 +67,9 @@ Messages (frozen dataclasses, picklable), in the order the loop sent them:
 - LoopStats(run_id, pace, rate_hz, ticks, lateness_p50_ms, lateness_p99_ms, lateness_max_ms,
   overruns, achieved_hz, realtime_priority, final, link): over the whole run so far, every
   STATS_INTERVAL_S of wall time (a network run's first at its first tick) and once at the
-  end (final=True). link: a network run's link figures (server.netrun.link_summary), else
-  None. rate_hz is the control
-  rate, achieved_hz ticks per wall second; lateness is 0 in a fast run.
+  end (final=True). rate_hz is the control rate, achieved_hz ticks per wall second;
+  lateness is 0 in a fast run. link: a network run's link figures
+  (server.netrun.NetworkRun.link_summary), else None.
 - RunEnded(run_id, status, metrics, error, trip): status finished | stopped | estopped (an
   e-stop, or a limit trip with its trip dict) | failed (a diverging state, or the loop
   process died: error says which). metrics are SPEC 5.2 over every recorded row (None when
