@@ -44,7 +44,7 @@ import numpy as np
 from server.linkhealth import LinkHealth, LinkTrip
 from server.riglink import RigLink, RigLinkError
 from server.rigprotocol import Sample
-from sim.gate import MAX_DELAY_TICKS, check_gains, delay_margin, delay_ticks_of
+from sim.gate import check_gains, delay_margin, delay_ticks_of
 from sim.params import RigConfig
 from sim.pid import PidGains
 from sim.rigloop import MeasuredLoop
@@ -57,6 +57,9 @@ PROBE_PACE_S = 1e-3
 """The probe sends a command every control period, at most this long apart."""
 CHECK_TICKS = 10
 """The link's health is judged every this many ticks (a verdict takes ~0.1 ms)."""
+MARGIN_SEARCH_TICKS = 30
+"""The delay margin is looked for up to this many periods at most: a search costs one
+eigenvalue problem per period (about 10 ms for 30, between two ticks on a live change)."""
 REASON_TICKS = 100
 """Beyond this delay [periods] a refusal does not ask the gate which gain is to blame (its
 search grows with the cube of the delay)."""
@@ -89,8 +92,11 @@ class NetworkRun(MeasuredLoop):
                                  max_loss_fraction=rig.link.max_loss_fraction,
                                  max_rtt_s=max_rtt_s)
         self.link_trip: str | None = None
-        self.delay_cap_ticks = min(MAX_DELAY_TICKS, delay_ticks_of(max_rtt_s, self.period))
-        """The margin is looked for up to the delay link.max_rtt_ms makes (beyond, it trips)."""
+        rig_files = delay_ticks_of(max_rtt_s, self.period)
+        self.delay_cap_ticks = min(MARGIN_SEARCH_TICKS, rig_files)
+        """The margin is looked for up to the delay link.max_rtt_ms makes (beyond, it trips)
+        or MARGIN_SEARCH_TICKS, whichever is less."""
+        self._searched_to_the_limit = rig_files <= MARGIN_SEARCH_TICKS
         self._gains: dict[str, Any] = {}  # live changes, as sim.gate's keyword arguments
         self.start_rtt_s, probed = self._probe(rig.link.handshake_timeout_s)
         self.delay_margin_ticks = self._judge_start(probed)
@@ -141,12 +147,13 @@ class NetworkRun(MeasuredLoop):
                                "(link.handshake_timeout_s)")
         return statistics.median(rtts), len(rtts)
 
-    def _margin(self) -> int:
-        """The gains' delay margin [periods] (sim.gate.delay_margin), up to the cap."""
+    def _margin(self) -> int | None:
+        """The gains' delay margin [periods] (sim.gate.delay_margin), up to the cap; None
+        without feedback gains (no delay makes the loop unstable)."""
         return delay_margin(self.scenario, self.rig, max_ticks=self.delay_cap_ticks,
                             **self._gains)
 
-    def _judge_start(self, answers: int) -> int:
+    def _judge_start(self, answers: int) -> int | None:
         """LinkRefusedError if the measured delay is beyond the gains' margin or the round trip
         beyond link.max_rtt_ms; the margin otherwise (and the health's delay limit)."""
         rtt, period = self.start_rtt_s, self.period
@@ -154,7 +161,7 @@ class NetworkRun(MeasuredLoop):
         margin = self._margin()
         measured = (f"the link's round trip is {rtt * 1e3:.3g} ms (median of {answers} probe "
                     f"commands)")
-        if ticks > margin and margin < self.delay_cap_ticks:
+        if margin is not None and ticks > margin and margin < self.delay_cap_ticks:
             why = ""
             if ticks <= REASON_TICKS:
                 why = ": " + check_gains(self.scenario, self.rig, delay_ticks=ticks,
@@ -163,6 +170,11 @@ class NetworkRun(MeasuredLoop):
                 f"the gate refuses this test with the measured link delay: {measured}, so "
                 f"the actuator acts {ticks} periods late, and its gains are stable only up to "
                 f"{margin} ({self._limit_text(margin)}){why}")
+        if margin is not None and ticks > margin and not self._searched_to_the_limit:
+            raise LinkRefusedError(
+                f"the gate refuses this test with the measured link delay: {measured}, so "
+                f"the actuator acts {ticks} periods late, and it checks gains only up to "
+                f"{MARGIN_SEARCH_TICKS} periods ({self._limit_text(margin)})")
         if rtt > self.health.max_rtt_s:
             raise LinkRefusedError(f"{measured}, beyond link.max_rtt_ms = "
                                    f"{self.health.max_rtt_s * 1e3:g}")
@@ -176,10 +188,11 @@ class NetworkRun(MeasuredLoop):
     def rate_hz(self) -> float:
         return self.scenario.control_rate_hz
 
-    def _set_delay_limit(self, margin: int) -> None:
-        """The health's delay limit: none when the gains are stable up to the cap (the rig
-        file's link.max_rtt_ms comes first)."""
-        if margin >= self.delay_cap_ticks:
+    def _set_delay_limit(self, margin: int | None) -> None:
+        """The health's delay limit: none without feedback gains, or when the gains are
+        stable up to the delay the rig file's link.max_rtt_ms makes (that limit comes
+        first)."""
+        if margin is None or (margin >= self.delay_cap_ticks and self._searched_to_the_limit):
             self.health.set_delay_limit(None)
         else:
             self.health.set_delay_limit(

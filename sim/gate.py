@@ -391,18 +391,19 @@ def delay_margin(scenario: Scenario, rig: RigConfig, *, max_ticks: int,
                  lqr_K: Sequence[float] | FloatArray | None = None,
                  skyhook_c_sky_Nspm: float | None = None,
                  force_pid: PidGains | None = None,
-                 position_pid: PidGains | None = None) -> int:
+                 position_pid: PidGains | None = None) -> int | None:
     """The largest delay d ≤ max_ticks [periods] such that the loop with these gains (as for
     check_gains) is stable with every actuation delay 1 … d; 0 when it is unstable already
     one period late. A round trip rtt keeps the loop stable while delay_ticks_of(rtt, T) ≤ d,
     i.e. rtt < d·T. Each delay is checked (stability need not be monotonic in the delay),
     one eigenvalue problem of size ~10 + d each, until the first unstable one (measured on
     the development VM: 0.8-2 ms for the coil presets, 3.5 ms for 21 delays of a position
-    loop). A test without feedback gains (passive, open loop) returns max_ticks."""
+    loop). None for a test without feedback gains (passive, open loop): no delay can make it
+    unstable."""
     top = validate.integer("max_ticks", max_ticks, 1, MAX_DELAY_TICKS)
     g = _resolve(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid, 1)
     if g.loop == "none":
-        return top
+        return None
     plant = _plant(rig.mechanics, rig.actuator, scenario.period_s, scenario.actuator.coil)
     for d in range(1, top + 1):
         if not _stable(plant, replace(g, delay_ticks=d)):

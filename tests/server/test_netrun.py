@@ -182,3 +182,24 @@ def test_a_good_link_runs_to_the_end(scripted: Any) -> None:
     assert summary["delay_ticks"] == 1 and summary["window_loss"] == 0.0
     assert summary["max_rtt_ms"] == 20.0 and summary["max_loss_fraction"] == 0.2
     assert summary["delay_limit_ms"] == pytest.approx(6.0)
+
+
+def soft_bump() -> Scenario:
+    """LQR through a soft force loop: stable to far beyond 30 periods of delay."""
+    mapping = preset("bump-lqr-actuator")
+    mapping["actuator"]["force_pid"] = {"kp": 0.1, "ki": 5.0, "kd": 0.0}
+    return scenario_from_mapping({**mapping, "duration_s": 1.0})
+
+
+def test_the_margin_search_stops_at_30_periods(scripted: Any) -> None:
+    """link.max_rtt_ms = 100 would allow 101 periods; the gate looks up to 30 (stable there),
+    so 30 periods is the run's delay limit, and a 35 ms link is refused at the start."""
+    config = RigConfig(link=Link(max_rtt_ms=100.0, window_s=0.5))
+    good = network_run(soft_bump(), config, scripted(lambda n: 0.0).port)
+    try:
+        assert good.delay_margin_ticks == 30
+        assert good.health.delay_limit_s == pytest.approx(0.030)
+    finally:
+        good.finish()
+    with pytest.raises(LinkRefusedError, match="it checks gains only up to 30 periods"):
+        network_run(soft_bump(), config, scripted(lambda n: 0.035).port)

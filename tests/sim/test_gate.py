@@ -434,7 +434,7 @@ def test_the_delay_margin_is_where_a_directly_iterated_loop_starts_to_grow() -> 
 
 def test_the_thesis_gains_delay_margins_on_a_network_rig() -> None:
     """The preset LQR through the coil stays stable up to 6 periods of delay at 1 kHz (round
-    trips under 6 ms); a test without feedback gains has no delay limit but the cap."""
+    trips under 6 ms); a test without feedback gains has no delay limit."""
     coil = scenario_from_mapping(preset("bump-lqr-actuator"))
     assert delay_margin(coil, RIG, max_ticks=50) == 6
     assert not check_gains(coil, RIG, delay_ticks=7).stable
@@ -442,7 +442,7 @@ def test_the_thesis_gains_delay_margins_on_a_network_rig() -> None:
     # a softer force loop tolerates more delay; a live change is judged with its own gains
     assert delay_margin(coil, RIG, max_ticks=50, force_pid=PidGains(0.2, 10.0, 0.0)) > 6
     passive = scenario_from_mapping(preset("open-loop-5hz"))
-    assert delay_margin(passive, RIG, max_ticks=17) == 17
+    assert delay_margin(passive, RIG, max_ticks=17) is None
 
 
 @pytest.mark.parametrize(("rtt_s", "period_s", "ticks"), [
