@@ -5,7 +5,8 @@ Used by the loop process only (server.worker), once per run, so each run is one 
     link = RigLink(host, port, calibration, agent_watchdog_ms, key)
     values = link.handshake(timeout_s)        # session opened, channels checked, 1st sample
     every tick:  sample = link.receive()      # the newest valid sample since the last tick
-                 link.send(duty, enable, estop, road_m)
+                 link.answers                 # (command_seq, round trip) of every one
+                 seq = link.send(duty, enable, estop, road_m)
     link.close()
 
 Nothing here blocks: the socket is non-blocking and `receive` drains whatever arrived. Each
@@ -124,6 +125,9 @@ class RigLink:
         self.waiting_since_s: float | None = None
         """When the oldest command still without any sample after it was sent
         (time.perf_counter()); None when a sample came after every command."""
+        self.answers: list[tuple[int, float]] = []
+        """(command_seq, round trip [s]) of every timed sample accepted, in order; the
+        caller empties it (server.netrun feeds server.linkhealth)."""
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         with contextlib.suppress(AttributeError, OSError):  # not Linux: stamped on reading
@@ -154,8 +158,9 @@ class RigLink:
     # -- sending --------------------------------------------------------------------------
 
     def send(self, duty: float, enable: bool, estop: bool = False,
-             road_m: float | None = None) -> None:
-        """One command (never blocks; a full socket buffer or a refused port drops it).
+             road_m: float | None = None) -> int:
+        """One command (never blocks; a full socket buffer or a refused port drops it); its
+        sequence number.
         Only once the session is open (handshake): before, there is nothing to send under."""
         if self.session.id is None:
             raise RigLinkError("no session is open with the rig (handshake first)")
@@ -171,6 +176,7 @@ class RigLink:
             self.waiting_since_s = time.perf_counter()
         self.counters.commands_sent += 1
         self._transmit(self.session.seal(command))
+        return self._seq
 
     def _transmit(self, data: bytes) -> None:
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
@@ -213,7 +219,9 @@ class RigLink:
         sent = self._sent_at[message.command_seq % SEND_RING]
         if np.isfinite(sent):
             c.answered += 1
-            c.rtt.add(max(0.0, arrived_ns * 1e-9 - float(sent)))
+            rtt = max(0.0, arrived_ns * 1e-9 - float(sent))
+            c.rtt.add(rtt)
+            self.answers.append((message.command_seq, rtt))
             self._sent_at[message.command_seq % SEND_RING] = np.nan
         self.last_sample_s = now
         self.waiting_since_s = None

@@ -173,6 +173,26 @@ def test_handshake_then_the_newest_sample_wins(link: RigLink,
     assert link.summary(0)["unauthenticated"] == 1
 
 
+def test_every_timed_answer_is_reported_with_its_command(link: RigLink,
+                                                         rig_socket: socket.socket) -> None:
+    """Not only the newest sample of a tick: server.linkhealth needs every answer."""
+    with FakeAgent(rig_socket) as agent:
+        link.handshake(1.0)
+    assert link.answers and all(seq in [c.seq for c in agent.commands]
+                                for seq, _ in link.answers)
+    link.answers.clear()
+    first = link.send(0.0, True)
+    assert [first, link.send(0.0, True), link.send(0.0, True)] == [first, first + 1, first + 2]
+    agent.sample(first)
+    agent.sample(first + 2)
+    agent.sample(first + 1, seq=agent.seq)  # the same sample number again: old, not timed
+    time.sleep(0.05)
+    got = link.receive()
+    assert got is not None and got.sample.command_seq == first + 2
+    assert [seq for seq, _ in link.answers] == [first, first + 2]
+    assert all(0.0 <= rtt < 1.0 for _, rtt in link.answers)
+
+
 def test_channels_in_another_order_are_mapped_by_name(link: RigLink,
                                                       rig_socket: socket.socket) -> None:
     agent = FakeAgent(rig_socket)
