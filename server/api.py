@@ -10,12 +10,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
-from fastapi.responses import StreamingResponse
+from fastapi.responses import JSONResponse, Response, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from server import analysis
+from server.analysispool import AnalysisPool, Job
 from server.auth import require_token
 from server.rig import Rig, get_rig
 from sim.errors import ParameterError
@@ -77,10 +77,15 @@ def health() -> dict[str, str]:
 
 
 @open_router.post("/estop", summary="emergency stop: actuator to zero within one tick")
-async def estop(rig: RigDep) -> dict[str, Any]:
-    # async: answered on the event loop itself, never queued behind the thread pool that
-    # runs the other (blocking) handlers; rig.estop only writes shared memory
-    return rig.estop()
+async def estop(request: Request) -> dict[str, Any]:
+    """server.estop.EstopFastPath answers this before routing; this route is its schema
+    and the same press for an app built without that middleware."""
+    import time
+
+    from server.estop import press
+
+    arrived = time.perf_counter()
+    return await press(request.app.state.rig, arrived)
 
 
 @router.get("/presets", summary="the thesis's tests by name (as `quartercar presets`)")
@@ -171,28 +176,36 @@ WeightQuery = Annotated[str | None, Query(max_length=100)]
 PositiveQuery = Annotated[float | None, Query(ge=0.0, le=1e9)]
 
 
-@router.get("/modes", summary="natural frequencies and mode shapes (as `quartercar modes`)")
-def get_modes(rig: RigDep) -> dict[str, Any]:
-    return analysis.modes_document(rig.config)
+async def _analysis(request: Request, job: Job, *args: Any) -> Response:
+    """The job's JSON, computed and encoded in the analysis pool (503 when it is full)."""
+    pool: AnalysisPool = request.app.state.analysis
+    return Response(await pool.run(job, *args), media_type="application/json")
 
 
-@router.get("/lqr", summary="LQR design (as `quartercar lqr`)")
-def get_lqr(rig: RigDep, weights: WeightQuery = None, q_rattle: PositiveQuery = None,
-            q_tire: PositiveQuery = None, r_force: PositiveQuery = None) -> dict[str, Any]:
-    return analysis.lqr_document(rig.config, _weights(weights, q_rattle, q_tire, r_force))
+@router.get("/modes", summary="natural frequencies and mode shapes (as `quartercar modes`)",
+            response_class=JSONResponse)
+async def get_modes(request: Request) -> Response:
+    return await _analysis(request, analysis.modes_json, request.app.state.rig.config)
 
 
-@router.get("/bode", summary="frequency response, passive and active (as `quartercar bode`)")
-def get_bode(rig: RigDep, request: Request, weights: WeightQuery = None,
-             q_rattle: PositiveQuery = None, q_tire: PositiveQuery = None,
-             r_force: PositiveQuery = None,
-             f_min: Annotated[float, Query(gt=0.0, le=1e4)] = 0.1,
-             f_max: Annotated[float, Query(gt=0.0, le=1e4)] = 100.0,
-             points: Annotated[int, Query(ge=2, le=100000)] = 500) -> dict[str, Any]:
-    from sim.bode import log_frequencies
+@router.get("/lqr", summary="LQR design (as `quartercar lqr`)", response_class=JSONResponse)
+async def get_lqr(request: Request, weights: WeightQuery = None, q_rattle: PositiveQuery = None,
+                  q_tire: PositiveQuery = None, r_force: PositiveQuery = None) -> Response:
+    return await _analysis(request, analysis.lqr_json, request.app.state.rig.config,
+                           _weights(weights, q_rattle, q_tire, r_force))
 
-    freq = log_frequencies(f_min, f_max, points)
-    header, rows = analysis.bode_table(rig.config, _weights(weights, q_rattle, q_tire,
-                                                             r_force), freq)
-    table = np.asarray(rows, dtype=float)
-    return {name: table[:, i].tolist() for i, name in enumerate(header)}
+
+@router.get("/bode", summary="frequency response, passive and active (as `quartercar bode`)",
+            response_class=JSONResponse)
+async def get_bode(request: Request, weights: WeightQuery = None,
+                   q_rattle: PositiveQuery = None, q_tire: PositiveQuery = None,
+                   r_force: PositiveQuery = None,
+                   f_min: Annotated[float, Query(gt=0.0, le=1e4)] = 0.1,
+                   f_max: Annotated[float, Query(gt=0.0, le=1e4)] = 100.0,
+                   points: Annotated[int, Query(ge=2, le=100000)] = 500) -> Response:
+    cap = request.app.state.settings.bode_max_points
+    if points > cap:
+        raise ParameterError("points", f"must be <= {cap} (the server's bode_max_points), "
+                             f"got {points}")
+    return await _analysis(request, analysis.bode_json, request.app.state.rig.config,
+                           _weights(weights, q_rattle, q_tire, r_force), f_min, f_max, points)

@@ -42,18 +42,29 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        from server.analysispool import AnalysisPool
         from server.rig import Rig
 
-        rig = Rig(settings, config, asyncio.get_running_loop())
+        # the analysis workers start while the loop process starts
+        analysis = AnalysisPool(settings.analysis_workers, settings.analysis_queue)
+        warm = analysis.start()
+        try:
+            rig = Rig(settings, config, asyncio.get_running_loop())
+        except BaseException:
+            analysis.close()
+            raise
         app.state.rig = rig
+        app.state.analysis = analysis
         stats_task = asyncio.create_task(_stats_ticker(rig, settings.stats_interval_s))
         try:
+            await asyncio.gather(*(asyncio.wrap_future(f) for f in warm))
             yield
         finally:
             stats_task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await stats_task
             rig.close()
+            analysis.close()
 
     app = FastAPI(title="quartercar", version=_version(), lifespan=lifespan,
                   max_body_size=MAX_BODY_BYTES,
@@ -68,8 +79,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
+    from server.analysispool import AnalysisBusy, AnalysisError
+
+    app.add_exception_handler(AnalysisBusy, _analysis_busy)
+    app.add_exception_handler(AnalysisError, _analysis_failed)
     if settings.token is not None:
         app.middleware("http")(_guard_schema_pages)
+    from server.estop import EstopFastPath
+
+    # the e-stop's fast path: added last of ours, so outside every other middleware of the
+    # app (the last added is the outermost); only a pure header check (the origin guard) may
+    # be added after it, around it (server.estop, docs/safety.md)
+    app.add_middleware(EstopFastPath)
     return app
 
 
@@ -92,6 +113,18 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     detail = [{k: v for k, v in err.items() if k in ("loc", "msg", "type")}
               for err in exc.errors()]
     return JSONResponse(status_code=422, content={"detail": detail})
+
+
+async def _analysis_busy(request: Request, exc: Exception) -> JSONResponse:
+    """503 with Retry-After: every analysis worker busy and the wait queue full."""
+    from server.analysispool import RETRY_AFTER_S
+
+    return JSONResponse(status_code=503, content={"detail": str(exc)},
+                        headers={"Retry-After": str(RETRY_AFTER_S)})
+
+
+async def _analysis_failed(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(status_code=500, content={"detail": f"the analysis failed: {exc}"})
 
 
 async def _stats_ticker(rig: Any, interval_s: float) -> None:

@@ -4,7 +4,10 @@ A frame is encoded once (server.protocol) and the same bytes object goes to ever
 Each client has its own outbox and its own sender task, so a slow or stuck client only ever
 delays itself: when its outbox holds `limit` sample frames, the oldest sample frame is
 dropped and counted (whole frames, never part of one; the gap shows in the frame indices).
-Text messages (hello, run_started, events, stats) are never dropped.
+Text messages (hello, run_started, events) are never dropped; stats and the replies to a
+client's own messages (pong, error) are skipped for a client whose outbox is full, so a
+client that sends but never reads cannot grow its outbox without bound. What a client sends
+is rate-limited by server.stream (server.ratelimit); the messages ignored are counted here.
 
 All methods run on the event loop's thread; other threads hand work over with
 ``loop.call_soon_threadsafe`` (see server.pump).
@@ -30,6 +33,7 @@ class Client:
     frames_in_outbox: int = 0
     frames_sent: int = 0
     frames_dropped: int = 0
+    messages_ignored: int = 0
     ready: asyncio.Event = field(default_factory=asyncio.Event)
     closed: bool = False
 
@@ -40,6 +44,12 @@ class Client:
             self.frames_in_outbox += 1
         self.outbox.append(item)
         self.ready.set()
+
+    def reply(self, text: str) -> None:
+        """A reply to the client's own message (pong, error), skipped while the outbox holds
+        `limit` items or more."""
+        if len(self.outbox) < self.limit:
+            self.push(text)
 
     def _drop_oldest_frame(self) -> None:
         for i, queued in enumerate(self.outbox):
@@ -99,8 +109,8 @@ class StreamHub:
                 client.push(text)
 
     def stats(self) -> list[dict[str, int]]:
-        return [{"id": c.id, "frames_sent": c.frames_sent, "frames_dropped": c.frames_dropped}
-                for c in self.clients.values()]
+        return [{"id": c.id, "frames_sent": c.frames_sent, "frames_dropped": c.frames_dropped,
+                 "messages_ignored": c.messages_ignored} for c in self.clients.values()]
 
     def close_all(self) -> None:
         for client in list(self.clients.values()):

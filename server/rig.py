@@ -114,10 +114,12 @@ class Rig:
             raise HTTPException(409, str(exc)) from exc
         return {"id": run_id, "status": "stopped"}
 
-    def estop(self) -> dict[str, Any]:
-        self.worker.estop()
+    def estop(self, pressed_at: float | None = None) -> tuple[int, int | None]:
+        """Press the e-stop: shared memory only, never waits (server.estop answers it).
+        (the press's number for worker.estop_ack, the live run's id or None)."""
+        number = self.worker.estop(pressed_at)
         live = self._live
-        return {"status": "estopped" if live else "idle", "run": live[0] if live else None}
+        return number, live[0] if live else None
 
     def change_gains(self, run_id: int, loop: str, gains: dict[str, Any]) -> dict[str, Any]:
         from sim.gate import check_gains

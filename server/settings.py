@@ -45,6 +45,18 @@ class Settings(BaseSettings):
     client_queue_frames: int = Field(64, ge=2, le=10000,
                                      description="frames a slow client may lag before loss")
     stats_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="stats message period")
+    analysis_workers: int = Field(1, ge=1, le=8,
+                                  description="worker processes of the analysis routes")
+    analysis_queue: int = Field(4, ge=0, le=256,
+                                description="analysis requests that may wait for a worker "
+                                            "(beyond: 503)")
+    bode_max_points: int = Field(20000, ge=2, le=100000,
+                                 description="largest GET /api/bode points (beyond: 422)")
+    stream_messages_per_s: float = Field(20.0, gt=0.0, le=1000.0,
+                                         description="messages a stream client may send a "
+                                                     "second (beyond: ignored)")
+    stream_message_burst: int = Field(40, ge=1, le=10000,
+                                      description="messages a stream client may send at once")
 
     @field_validator("rig")
     @classmethod

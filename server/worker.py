@@ -49,7 +49,10 @@ needs POSIX (Linux, macOS).
 E-stop: `estop()` bumps a counter in shared memory; the loop compares it with the value
 `start_run` saw, once per tick, right before stepping: that tick is computed with the
 actuator at zero (``Simulator.estop()``), then the run ends "estopped". No queue, no lock
-and no reply lies between the press and the actuator.
+and no reply lies between the press and the actuator. The press carries its time (the
+request's arrival, ``time.perf_counter()``); the loop's "latency_ms" is that tick's start
+minus it, and the loop writes the counter value it acted on and that latency back to the
+same shared memory (`estop_ack`), so the web side can tell the presser without a message.
 
 Requests (`start_run`, `set_gains`) carry a deadline on the shared monotonic clock; the loop
 refuses one that comes after it, so a caller that timed out knows nothing changed. Gains are
@@ -119,7 +122,9 @@ START_LEAD_S = 1e-3
 REPLY_GRACE_S = 0.2
 FLAT_ROAD = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}
 
-_SEQ, _PRESS_T = 0, 1  # the e-stop counter and the perf_counter time of the last press
+_SEQ, _PRESS_T, _ACK_SEQ, _ACK_LATENCY_MS = 0, 1, 2, 3
+"""Slots of the e-stop's shared memory: the press counter, the perf_counter time of the last
+press, the counter value the loop last acted on and its press-to-tick latency in ms."""
 
 
 class WorkerError(RuntimeError):
@@ -219,7 +224,7 @@ class LoopWorker:
         self.frame_interval_s = validate.number("frame_interval_s", frame_interval_s, 1e-3, 1.0)
         ctx = multiprocessing.get_context("spawn")
         self._ctx = ctx
-        self._estop = ctx.RawArray("d", 2)
+        self._estop = ctx.RawArray("d", 4)
         self._running = ctx.RawValue("q", -1)
         self._process: SpawnProcess | None = None
         self._cmd: Connection | None = None
@@ -301,12 +306,20 @@ class LoopWorker:
         """End the run (or only run_id): RunEnded "stopped" follows. Harmless with no run."""
         self._send(("stop", run_id))
 
-    def estop(self) -> None:
+    def estop(self, pressed_at: float | None = None) -> int:
         """Actuator to zero within one tick: the loop reads this counter at every tick. Works
-        with no run (then nothing happens) and with a dead or busy loop."""
+        with no run (then nothing happens) and with a dead or busy loop. `pressed_at` is the
+        press's time on ``time.perf_counter()`` (default: now); returns the press's number
+        for `estop_ack`."""
         with self._estop_lock:
-            self._estop[_PRESS_T] = time.perf_counter()
+            self._estop[_PRESS_T] = time.perf_counter() if pressed_at is None else pressed_at
             self._estop[_SEQ] += 1.0
+            return int(self._estop[_SEQ])
+
+    def estop_ack(self) -> tuple[int, float]:
+        """(the press number the loop last acted on, its press-to-tick latency in ms); the
+        press `estop` returned has reached the loop once the first is at least it."""
+        return int(self._estop[_ACK_SEQ]), float(self._estop[_ACK_LATENCY_MS])
 
     def set_gains(self, loop: str, gains: Mapping[str, Any], timeout_s: float = 1.0, *,
                   run_id: int | None = None) -> int:
@@ -596,10 +609,12 @@ class _Loop:
             start = _wait_until(due) if realtime else time.perf_counter()
             if realtime:
                 lateness.add(start - due)
-            if self.estop[_SEQ] != seq:
+            if (pressed := self.estop[_SEQ]) != seq:
                 sim.estop()
-                press = self.estop[_PRESS_T]
-                sim.events[-1]["latency_ms"] = max(0.0, start - press) * 1e3
+                latency_ms = max(0.0, start - self.estop[_PRESS_T]) * 1e3
+                sim.events[-1]["latency_ms"] = latency_ms
+                self.estop[_ACK_LATENCY_MS] = latency_ms  # the latency first, then its number
+                self.estop[_ACK_SEQ] = pressed
                 ending = "estopped"
             row = sim.step()
             if len(row) == 0:  # the network rig failed the run before this tick

@@ -1,4 +1,5 @@
-"""The stream hub: per-client bounded outboxes, whole-frame drops, text never dropped."""
+"""The stream hub: per-client bounded outboxes, whole-frame drops, events never dropped,
+replies skipped for a client that does not read."""
 
 from __future__ import annotations
 
@@ -57,7 +58,26 @@ def test_stats_list_every_client_with_its_counters() -> None:
     for i in range(5):
         hub.broadcast(frame(i))
     a.sent(a.outbox.popleft())
-    assert hub.stats() == [{"id": a.id, "frames_sent": 1, "frames_dropped": 3},
-                           {"id": b.id, "frames_sent": 0, "frames_dropped": 3}]
+    b.messages_ignored = 7
+    assert hub.stats() == [
+        {"id": a.id, "frames_sent": 1, "frames_dropped": 3, "messages_ignored": 0},
+        {"id": b.id, "frames_sent": 0, "frames_dropped": 3, "messages_ignored": 7}]
     hub.disconnect(a)
     assert [c["id"] for c in hub.stats()] == [b.id]
+
+
+def test_replies_are_skipped_while_the_outbox_is_full_and_events_never() -> None:
+    hub = StreamHub(limit=3)
+    c = hub.connect()
+    c.reply('{"type": "pong"}')
+    hub.broadcast(frame(0))
+    c.reply('{"type": "pong"}')
+    assert list(c.outbox) == ['{"type": "pong"}', frame(0), '{"type": "pong"}']
+    c.reply('{"type": "pong"}')  # three items queued: a client that sends but never reads
+    hub.broadcast('{"type": "event"}')  # an event still goes
+    assert list(c.outbox) == ['{"type": "pong"}', frame(0), '{"type": "pong"}',
+                              '{"type": "event"}']
+    c.outbox.popleft()
+    c.outbox.popleft()  # two fewer: room for a reply again
+    c.reply('{"type": "pong"}')
+    assert list(c.outbox)[-1] == '{"type": "pong"}'

@@ -1,0 +1,179 @@
+"""The analysis pool: the CPU-heavy routes' work in worker processes, with bounded admission.
+
+    GET /api/bode, /api/lqr, /api/modes --AnalysisPool.run(job, …)--> a worker process
+                                        <--------- JSON bytes ---------
+
+A job (server.analysis: bode_json, lqr_json, modes_json) computes its document and encodes it
+as JSON in the worker, so neither the numbers nor a large answer's json.dumps ever runs in
+the web process: its event loop and GIL stay free for the e-stop (server.estop) and the
+stream. The workers are a ``concurrent.futures.ProcessPoolExecutor`` (spawn context; Linux's
+default fork would copy a web process with threads) of `workers` processes, created in the
+app's lifespan and started at once (warm: imports done, a tiny design computed). They run
+at nice ANALYSIS_NICE and ignore SIGINT (Ctrl-C is the web process's to handle), so that on
+a busy machine the web process and the loop come first.
+
+Admission: at most `workers + queue` jobs are in the pool at any time (running or waiting for
+a worker). A job beyond that is refused at once with `AnalysisBusy` (the routes answer 503
+with Retry-After: RETRY_AFTER_S), so a burst of requests cannot build an unbounded backlog
+or an unbounded wait. A job counts until its worker is done with it, also when its client
+has gone. If a worker process dies (BrokenProcessPool), the pool is replaced by a new one and
+the request that saw it gets AnalysisBusy; the next one works.
+
+A job's ParameterError (e.g. f_max not above f_min) comes back as the same ParameterError
+(422 naming the field); any other failure as AnalysisError.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from sim.errors import ParameterError
+
+ANALYSIS_NICE = 10
+"""Niceness added to each worker process (lower CPU priority than the web process)."""
+RETRY_AFTER_S = 1
+"""The Retry-After of a 503 "analysis busy", in whole seconds."""
+
+Job = Callable[..., bytes]
+
+
+class AnalysisBusy(RuntimeError):  # noqa: N818 (the name the routes use)
+    """Every analysis worker is busy and the wait queue is full (or a worker just died)."""
+
+
+class AnalysisError(RuntimeError):
+    """A job failed in its worker for another reason than a bad parameter."""
+
+
+def _init_worker() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError):
+        os.nice(ANALYSIS_NICE)
+
+
+def _call(job: Job, args: tuple[Any, ...]) -> tuple[str, Any]:
+    """Run a job in the worker: ("ok", bytes), ("parameter", (field, detail)) or ("error",
+    text). A ParameterError does not survive pickling (its __init__ takes two arguments), so
+    it travels as its parts."""
+    try:
+        return "ok", job(*args)
+    except ParameterError as exc:
+        return "parameter", (exc.field, exc.detail)
+    except Exception as exc:
+        return "error", f"{type(exc).__name__}: {exc}"
+
+
+def _warm() -> tuple[str, Any]:
+    """Import and run every job once on a tiny input, so the first request is not slow."""
+    from server import analysis
+    from sim.lqr import LqrWeights
+    from sim.params import RigConfig
+
+    rig, weights = RigConfig(), LqrWeights.named("ride-moderate")
+    analysis.modes_json(rig)
+    analysis.lqr_json(rig, weights)
+    analysis.bode_json(rig, weights, 1.0, 10.0, 3)
+    return "ok", b""
+
+
+class AnalysisPool:
+    """`workers` processes and room for `queue` waiting jobs; thread-safe."""
+
+    def __init__(self, workers: int, queue: int) -> None:
+        if workers < 1 or queue < 0:
+            raise ValueError(f"workers must be >= 1 and queue >= 0, got {workers}, {queue}")
+        self.workers = workers
+        self.capacity = workers + queue
+        self._lock = threading.Lock()
+        self._in_flight = 0
+        self._closed = False
+        self._executor = self._new_executor()
+
+    def _new_executor(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
+                                   mp_context=multiprocessing.get_context("spawn"))
+
+    @property
+    def in_flight(self) -> int:
+        """Jobs admitted and not yet done (running or waiting for a worker)."""
+        return self._in_flight
+
+    def start(self) -> list[Future[tuple[str, Any]]]:
+        """Start every worker (one warm-up job each); the warm-up futures, to wait on."""
+        return [self._executor.submit(_warm) for _ in range(self.workers)]
+
+    def admit(self) -> None:
+        """Count one more job in the pool, or AnalysisBusy if it is full."""
+        with self._lock:
+            if self._closed:
+                raise AnalysisBusy("the analysis pool is closed (the server is stopping)")
+            if self._in_flight >= self.capacity:
+                raise AnalysisBusy(
+                    f"analysis busy: {self.workers} worker(s) busy and "
+                    f"{self.capacity - self.workers} request(s) waiting; retry in "
+                    f"{RETRY_AFTER_S} s")
+            self._in_flight += 1
+
+    def _release(self, _: object = None) -> None:
+        with self._lock:
+            self._in_flight -= 1
+
+    def submit(self, job: Job, *args: Any) -> Future[tuple[str, Any]]:
+        """Admit (AnalysisBusy if full) and hand the job to a worker; its future of `_call`'s
+        answer. The job counts until the future is done."""
+        return self._submit(job, args)[0]
+
+    def _submit(self, job: Job, args: tuple[Any, ...]
+                ) -> tuple[Future[tuple[str, Any]], ProcessPoolExecutor]:
+        self.admit()
+        executor = self._executor
+        try:
+            future = executor.submit(_call, job, args)
+        except BrokenProcessPool:
+            self._release()
+            self._replace(executor)
+            raise AnalysisBusy("an analysis worker died and was replaced; retry") from None
+        except BaseException:
+            self._release()
+            raise
+        future.add_done_callback(self._release)
+        return future, executor
+
+    async def run(self, job: Job, *args: Any) -> bytes:
+        """The job's bytes, computed in a worker; AnalysisBusy when the pool is full,
+        ParameterError as the job raised it, AnalysisError for any other failure."""
+        future, executor = self._submit(job, args)
+        try:
+            status, value = await asyncio.wrap_future(future)
+        except BrokenProcessPool:
+            self._replace(executor)
+            raise AnalysisBusy("an analysis worker died and was replaced; retry") from None
+        if status == "ok":
+            data: bytes = value
+            return data
+        if status == "parameter":
+            raise ParameterError(*value)
+        raise AnalysisError(value)
+
+    def _replace(self, broken: ProcessPoolExecutor) -> None:
+        """A new executor in place of `broken` (once, however many requests saw it break)."""
+        with self._lock:
+            if self._closed or self._executor is not broken:
+                return
+            self._executor = self._new_executor()
+        broken.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        """Refuse new jobs, drop waiting ones, let running ones end, stop the workers."""
+        with self._lock:
+            self._closed = True
+        self._executor.shutdown(wait=True, cancel_futures=True)
