@@ -21,12 +21,20 @@ the request that saw it gets AnalysisBusy; the next one works.
 
 A job's ParameterError (e.g. f_max not above f_min) comes back as the same ParameterError
 (422 naming the field); any other failure as AnalysisError.
+
+`BusyAtTheDoor` is a pure ASGI middleware that answers that 503 before routing while the
+pool is full, for a request to an analysis route that carries the token (when one is set),
+after holding it BUSY_DELAY_S. Measured with 45 clients looping GET /api/bode?points=20000
+(bench/estop_benchmark.py, docs/safety.md): answered at once by the route, they made about
+1700 requests a second and the e-stop's request waited 40-400 ms for the event loop to
+reach it; at the door and held, about 90 a second, and the e-stop is answered in a few ms.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import multiprocessing
 import os
 import signal
@@ -36,14 +44,22 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from starlette.requests import HTTPConnection
+from starlette.types import ASGIApp, Receive, Scope, Send
+
 from sim.errors import ParameterError
 
 ANALYSIS_NICE = 10
 """Niceness added to each worker process (lower CPU priority than the web process)."""
 RETRY_AFTER_S = 1
 """The Retry-After of a 503 "analysis busy", in whole seconds."""
+BUSY_DELAY_S = 0.5
+"""How long BusyAtTheDoor holds its 503 before sending it: a client that retries at once,
+ignoring Retry-After, then costs the event loop two requests a second per connection, not
+thousands (a sleeping task costs nothing)."""
 
 Job = Callable[..., bytes]
+ANALYSIS_PATHS = frozenset({"/api/bode", "/api/lqr", "/api/modes"})
 
 
 class AnalysisBusy(RuntimeError):  # noqa: N818 (the name the routes use)
@@ -111,16 +127,23 @@ class AnalysisPool:
         """Start every worker (one warm-up job each); the warm-up futures, to wait on."""
         return [self._executor.submit(_warm) for _ in range(self.workers)]
 
+    @property
+    def full(self) -> bool:
+        """No room for one more job now."""
+        return self._closed or self._in_flight >= self.capacity
+
+    def busy_text(self) -> str:
+        return (f"analysis busy: {self.workers} worker(s) busy and "
+                f"{self.capacity - self.workers} request(s) waiting; retry in "
+                f"{RETRY_AFTER_S} s")
+
     def admit(self) -> None:
         """Count one more job in the pool, or AnalysisBusy if it is full."""
         with self._lock:
             if self._closed:
                 raise AnalysisBusy("the analysis pool is closed (the server is stopping)")
             if self._in_flight >= self.capacity:
-                raise AnalysisBusy(
-                    f"analysis busy: {self.workers} worker(s) busy and "
-                    f"{self.capacity - self.workers} request(s) waiting; retry in "
-                    f"{RETRY_AFTER_S} s")
+                raise AnalysisBusy(self.busy_text())
             self._in_flight += 1
 
     def _release(self, _: object = None) -> None:
@@ -177,3 +200,36 @@ class AnalysisPool:
         with self._lock:
             self._closed = True
         self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+class BusyAtTheDoor:
+    """503 "analysis busy" for an analysis route while the pool is full, before routing."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["path"] in ANALYSIS_PATHS:
+            pool: AnalysisPool | None = getattr(scope["app"].state, "analysis", None)
+            if pool is not None and pool.full and _token_ok(scope):
+                await asyncio.sleep(BUSY_DELAY_S)
+                body = json.dumps({"detail": pool.busy_text()}).encode()
+                await send({"type": "http.response.start", "status": 503,
+                            "headers": [(b"content-type", b"application/json"),
+                                        (b"content-length", str(len(body)).encode()),
+                                        (b"retry-after", str(RETRY_AFTER_S).encode())]})
+                await send({"type": "http.response.body", "body": body})
+                return
+        await self.app(scope, receive, send)
+
+
+def _token_ok(scope: Scope) -> bool:
+    """The request carries the operator token, or none is set (else the route's 401)."""
+    from server.auth import COOKIE, token_ok
+
+    expected = scope["app"].state.settings.token
+    if expected is None:
+        return True
+    connection = HTTPConnection(scope)
+    return token_ok(expected, connection.headers.get("authorization"),
+                    connection.cookies.get(COOKIE))

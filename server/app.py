@@ -85,11 +85,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(AnalysisError, _analysis_failed)
     if settings.token is not None:
         app.middleware("http")(_guard_schema_pages)
+    from server.analysispool import BusyAtTheDoor
     from server.estop import EstopFastPath
 
-    # the e-stop's fast path: added last of ours, so outside every other middleware of the
-    # app (the last added is the outermost); only a pure header check (the origin guard) may
-    # be added after it, around it (server.estop, docs/safety.md)
+    # the last added is the outermost: a busy analysis pool answers 503 before routing, and
+    # the e-stop's fast path comes before all else of ours; only a pure header check (the
+    # origin guard) may be added after it, around it (server.estop, docs/safety.md)
+    app.add_middleware(BusyAtTheDoor)
     app.add_middleware(EstopFastPath)
     return app
 

@@ -18,12 +18,15 @@ the loop and the GIL for seconds (analysis) run in worker processes (server.anal
 and a flooding stream client is cut off (server.ratelimit), so that wait stays short.
 
 The answer, 200: {"status": "estopped" | "idle", "run": id | null, "latency_ms": ms | null}.
-With a live run it waits at most ACK_WAIT_S, reading the shared memory every ACK_POLL_S, for
-the loop to act on this press; `latency_ms` is then the loop's press-to-tick time, the same
-figure as the run's `estop` event (from the request's arrival to the start of the tick
-computed with the actuator at zero). null: the loop had not acted within ACK_WAIT_S (the
-run was ending anyway, or the loop is stalled); the press stays in force and the loop acts
-on it at its next tick.
+With a live run it waits at most ACK_WAIT_S for the loop to act on this press, reading the
+shared memory: for the first ACK_SPIN_S without yielding the event loop (sleeping
+ACK_SPIN_POLL_S at a time, which releases the GIL; a 1 kHz loop acts within about a period,
+and an answer that yielded to a busy event loop would wait for its next turn, tens of ms
+under load), then yielding every ACK_POLL_S. `latency_ms` is the loop's press-to-tick time,
+the same figure as the run's `estop` event (from the request's arrival to the start of the
+tick computed with the actuator at zero). null: the loop had not acted within ACK_WAIT_S
+(the run was ending anyway, its control rate is below 50 Hz, or the loop is stalled); the
+press stays in force and the loop acts on it at its next tick.
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ ESTOP_PATH = "/api/estop"
 ACK_WAIT_S = 0.02
 """Longest wait for the loop to act on a press before answering (20 ticks at 1 kHz)."""
 ACK_POLL_S = 0.001
+ACK_SPIN_S = 0.003
+"""How long the wait blocks the event loop at most (three ticks at 1 kHz)."""
+ACK_SPIN_POLL_S = 0.0002
 
 
 async def press(rig: Rig, arrived: float) -> dict[str, Any]:
@@ -49,6 +55,7 @@ async def press(rig: Rig, arrived: float) -> dict[str, Any]:
     its status, the live run, and the loop's press-to-tick latency if it came within
     ACK_WAIT_S."""
     number, run = rig.estop(arrived)
+    pressed = time.perf_counter()
     answer: dict[str, Any] = {"status": "estopped" if run is not None else "idle",
                               "run": run, "latency_ms": None}
     if run is None:
@@ -58,9 +65,13 @@ async def press(rig: Rig, arrived: float) -> dict[str, Any]:
         if acted_on >= number:
             answer["latency_ms"] = latency_ms
             return answer
-        if time.perf_counter() - arrived >= ACK_WAIT_S:
+        waited = time.perf_counter() - pressed
+        if waited >= ACK_WAIT_S:
             return answer
-        await asyncio.sleep(ACK_POLL_S)
+        if waited < ACK_SPIN_S:
+            time.sleep(ACK_SPIN_POLL_S)
+        else:
+            await asyncio.sleep(ACK_POLL_S)
 
 
 class EstopFastPath:

@@ -99,6 +99,23 @@ def test_a_full_pool_answers_503_with_retry_after_then_serves_again(client: Test
     assert client.get("/api/bode", params={"points": 10}).status_code == 200
 
 
+def test_with_a_token_a_full_pool_still_asks_for_it_first(tmp_path: Path) -> None:
+    settings = Settings(data=tmp_path / "data", token="a-token-of-sixteen-chars",
+                        analysis_workers=1, analysis_queue=0)
+    with TestClient(create_app(settings)) as c:
+        pool: AnalysisPool = c.app.state.analysis  # type: ignore[attr-defined]
+        hold = pool.submit(bode_json, *SLOW)
+        try:
+            assert c.get("/api/bode").status_code == 401
+            bearer = {"Authorization": "Bearer a-token-of-sixteen-chars"}
+            assert c.get("/api/bode", headers=bearer).status_code == 503
+            c.cookies.set("quartercar_token", "a-token-of-sixteen-chars")
+            assert c.get("/api/modes").status_code == 503
+            assert not hold.done()
+        finally:
+            hold.result(timeout=120)
+
+
 def run(coro: Any) -> Any:
     return asyncio.run(coro)
 
