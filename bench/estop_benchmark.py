@@ -208,6 +208,7 @@ def main() -> int:
     cap = Settings.model_fields["bode_max_points"].default
     parser.add_argument("--points", type=int, default=cap, help=f"bode points ({cap})")
     parser.add_argument("--seed", type=int, default=1, help="random waits before presses (1)")
+    parser.add_argument("--no-flood", action="store_true", help="load without the ping flood")
     args = parser.parse_args()
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp:
@@ -221,7 +222,8 @@ def main() -> int:
             raise SystemExit("the reading client did not connect")
         stop_load, counts = ctx.Event(), ctx.Array("q", 4)
         loader = ctx.Process(target=load, args=(port, args.bode_clients, args.points,
-                                                stop_load, counts), daemon=True)
+                                                stop_load, counts, not args.no_flood),
+                             daemon=True)
         try:
             print(f"machine: {os.cpu_count()} CPUs, load average "
                   f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
@@ -231,7 +233,7 @@ def main() -> int:
             lost_1, dropped_1 = lost.value, reader_dropped(port)
             loader.start()
             deadline = time.monotonic() + 60
-            while counts[0] < 1 and time.monotonic() < deadline:  # the first bode answer
+            while args.bode_clients and counts[0] < 1 and time.monotonic() < deadline:
                 time.sleep(0.1)
             loaded, cpu_load = phase(port, args.presses, args.seed + 1, proc.pid)
             lost_2, dropped_2 = lost.value, reader_dropped(port)
@@ -239,8 +241,9 @@ def main() -> int:
             loader.join(timeout=60)
             report("reference (no load)", reference, cpu_ref, lost_1 - lost_0,
                    dropped_1 - dropped_0)
+            flood = "" if args.no_flood else ", one ping flood"
             report(f"under load ({args.bode_clients} x GET /api/bode?points={args.points} "
-                   "in a loop, one ping flood)", loaded, cpu_load, lost_2 - lost_1,
+                   f"in a loop{flood})", loaded, cpu_load, lost_2 - lost_1,
                    dropped_2 - dropped_1)
             print(f"  load: bode answers 200: {counts[0]}, 503: {counts[1]}, other/errors: "
                   f"{counts[2]}; flood connections closed with 1008: {counts[3]}")

@@ -384,8 +384,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
           f" (data in {settings.data})", file=sys.stderr, flush=True)
     # no per-message deflate: compressing every 2 kB frame once per client cost ~15 % of a
     # core for 50 clients and saved 30 % of the bytes (bench/stream_benchmark.py)
+    # the WebSocket protocol: uvicorn's, parsing a flooding client a slice at a time
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning",
-                ws_max_size=65536, ws_per_message_deflate=False)
+                ws_max_size=65536, ws_per_message_deflate=False,
+                ws="server.wsprotocol:FairWebSocketProtocol")
     return 0
 
 
