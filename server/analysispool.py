@@ -25,9 +25,10 @@ A job's ParameterError (e.g. f_max not above f_min) comes back as the same Param
 `BusyAtTheDoor` is a pure ASGI middleware that answers that 503 before routing while the
 pool is full, for a request to an analysis route that carries the token (when one is set),
 after holding it BUSY_DELAY_S. Measured with 45 clients looping GET /api/bode?points=20000
-(bench/estop_benchmark.py, docs/safety.md): answered at once by the route, they made about
-1700 requests a second and the e-stop's request waited 40-400 ms for the event loop to
-reach it; at the door and held, about 90 a second, and the e-stop is answered in a few ms.
+on the shared development VM (bench/estop_benchmark.py, docs/safety.md): with the 503
+answered at once (by the route, or here without the hold) they made up to 1700 requests a
+second and the e-stop's request waited 40-400 ms for the event loop to reach it; held, they
+make about 90 a second and most presses are answered within 10 ms.
 """
 
 from __future__ import annotations

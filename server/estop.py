@@ -15,7 +15,8 @@ outside everything that may wait (Starlette's BaseHTTPMiddleware, the routes' sy
 dependencies, which run in the thread pool). What it cannot bypass is the event loop
 reaching the request: uvicorn parses the request head on it. The routes that used to hold
 the loop and the GIL for seconds (analysis) run in worker processes (server.analysispool),
-and a flooding stream client is cut off (server.ratelimit), so that wait stays short.
+and a flooding stream client is parsed a slice at a time and cut off (server.wsprotocol,
+server.ratelimit), so that wait stays short.
 
 The answer, 200: {"status": "estopped" | "idle", "run": id | null, "latency_ms": ms | null}.
 With a live run it waits at most ACK_WAIT_S for the loop to act on this press, reading the
