@@ -50,7 +50,8 @@ class Server:
     the same port and folder."""
 
     def __init__(self, data: Path, port: int | None = None, token: str | None = None,
-                 rig: str | None = None, rig_key: Path | None = None) -> None:
+                 rig: str | None = None, rig_key: Path | None = None,
+                 env: dict[str, str] | None = None) -> None:
         if rig is not None and rig_key is None:
             raise ValueError("a network rig needs rig_key, the agent's key file (tests never "
                              "use the rig key of the home folder)")
@@ -58,6 +59,7 @@ class Server:
         self.token = token
         self.rig = rig
         self.rig_key = rig_key
+        self.env = env or {}  # QUARTERCAR_… settings for this server
         self.port = port if port is not None else free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[str] | None = None
@@ -69,7 +71,7 @@ class Server:
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
              "--data", str(self.data), *token, *rig],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            start_new_session=True, env=child_environment())
+            start_new_session=True, env={**child_environment(), **self.env})
         deadline = time.monotonic() + timeout_s  # the first start may compile the simulator
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
