@@ -12,7 +12,6 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 from starlette.middleware.base import BaseHTTPMiddleware
-from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.app import create_app
 from server.estop import EstopFastPath
@@ -96,24 +95,9 @@ def test_nothing_that_can_wait_lies_outside_the_fast_path(client: TestClient) ->
                 issubclass(m, BaseHTTPMiddleware)], outside
 
 
-class RefuseOrigin:
-    """A pure header check in front of the fast path, as the origin guard is."""
-
-    def __init__(self, app: ASGIApp) -> None:
-        self.app = app
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http" and (b"origin", b"http://evil.example") in scope["headers"]:
-            await send({"type": "http.response.start", "status": 403, "headers": []})
-            await send({"type": "http.response.body", "body": b""})
-            return
-        await self.app(scope, receive, send)
-
-
-def test_a_guard_added_after_it_runs_first_and_a_refused_press_presses_nothing(
+def test_the_origin_guard_runs_first_and_a_refused_press_presses_nothing(
         tmp_path: Path) -> None:
-    app = create_app(Settings(data=tmp_path / "data"))
-    app.add_middleware(RefuseOrigin)  # added after create_app's: outside the fast path
+    app = create_app(Settings(data=tmp_path / "data"))  # the guard is outside the fast path
     with TestClient(app) as c:
         run_id = int(c.post("/api/runs", json=LONG).json()["id"])
         deadline = time.monotonic() + 20
@@ -123,7 +107,7 @@ def test_a_guard_added_after_it_runs_first_and_a_refused_press_presses_nothing(
         assert c.post("/api/estop", headers={"Origin": "http://evil.example"}).status_code == 403
         time.sleep(0.5)  # a press would have ended the run within a tick
         assert c.get(f"/api/runs/{run_id}").json()["status"] == "running"
-        assert c.post("/api/estop", headers={"Origin": "http://127.0.0.1:8000"}).json()[
+        assert c.post("/api/estop", headers={"Origin": "http://testserver"}).json()[
             "status"] == "estopped"
         deadline = time.monotonic() + 20
         while c.get(f"/api/runs/{run_id}").json()["status"] == "running":
