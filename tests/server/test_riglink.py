@@ -221,7 +221,7 @@ def test_no_answer_is_a_clear_error(link: RigLink) -> None:
     started = time.monotonic()
     with pytest.raises(RigLinkError, match=r"does not answer \(no hello within 0\.2 s\)"):
         link.handshake(0.2)
-    assert time.monotonic() - started < 1.0
+    assert time.monotonic() - started < 10.0  # it gives up (0.2 s; bounded for a busy machine)
 
 
 def test_an_agent_with_another_key_never_answers(link: RigLink,

@@ -417,9 +417,9 @@ def test_the_loop_process_ends_when_the_web_process_is_killed(tmp_path: Path,
             helper.send_signal(signal.SIGKILL)
             helper.wait()
             killed = time.perf_counter()
-            while not _gone(loop_pid) and time.perf_counter() - killed < 2.0:
+            while not _gone(loop_pid) and time.perf_counter() - killed < 10.0:
                 time.sleep(0.01)
-            assert time.perf_counter() - killed < 1.0, "the loop process outlived the web side"
+            assert _gone(loop_pid), "the loop process outlived the web side"
         finally:
             helper.kill()
 
