@@ -69,11 +69,12 @@ class GainsRequest(BaseModel):
     skyhook: SkyhookRequest | None = None
 
 
-@open_router.get("/health", summary="liveness and version")
-def health() -> dict[str, str]:
+@open_router.get("/health", summary="liveness, version, and what is degraded")
+async def health(rig: RigDep) -> dict[str, Any]:
+    # async: answered on the event loop; rig.health only reads in-memory state
     from importlib.metadata import version
 
-    return {"status": "ok", "version": version("quartercar")}
+    return {**rig.health(), "version": version("quartercar")}
 
 
 @open_router.post("/estop", summary="emergency stop: actuator to zero within one tick")
@@ -105,13 +106,13 @@ def start_run(body: RunRequest, rig: RigDep) -> dict[str, Any]:
 @router.get("/runs", summary="runs, newest first")
 def list_runs(rig: RigDep, limit: Annotated[int, Query(ge=1, le=10000)] = 200
               ) -> list[dict[str, Any]]:
-    return rig.store.list_runs(limit=limit)
+    return rig.list_runs(limit=limit)
 
 
 def _run_or_404(rig: Rig, run_id: int) -> dict[str, Any]:
     if not 1 <= run_id <= MAX_RUN_ID:
         raise HTTPException(404, f"run {run_id} not found")
-    run = rig.store.get_run(run_id)
+    run = rig.get_run(run_id)
     if run is None:
         raise HTTPException(404, f"run {run_id} not found")
     return run

@@ -1,12 +1,19 @@
-"""The pump: one thread that carries the loop's messages to the store and the stream.
+"""The pump: one thread that carries the loop's messages to the stream and the recorder.
 
-    loop process --(Rows, Event, LoopStats, RunEnded)--> pump thread --> Store (SQLite)
-                                                                     \\-> StreamHub (event loop)
+    loop process --(Rows, Event, LoopStats, RunEnded)--> pump thread --> StreamHub (at once)
+                                                                     \\-> Recorder (a queue)
 
-Rows are encoded to one QCS1 frame each (once, for every client) and queued for the store,
-which is written at most every `commit_interval_s` (0.5 s, SPEC 11), so a crash loses at most
-that much. The pump never blocks the loop process: the loop only ever sends, and a slow
-store or stream only makes the pump fall behind, never the rig.
+Rows are encoded to one QCS1 frame each (once, for every client) and handed to the hub at
+once; the write to the store is only queued (server.recorder), so a slow, full or frozen
+disk never delays the stream, and the loop process never waits for anyone: it only sends.
+
+Storage trip (docs/safety.md §Storage failure). Every pass (at most `poll_s` apart) the pump
+asks the recorder whether the storage failed (`Recorder.check`, which also latches a write
+stalled past `storage_stall_s`). A failure during a run presses the e-stop (the loop zeroes
+the actuator at its next tick and ends the run), sends a "trip" event naming the storage
+reason, and the run's RunEnded becomes "failed" with the error "<reason>; the run was
+stopped". The recorder's own `on_failure` presses the e-stop too, from the writer thread, so
+the press does not wait for the pump's next pass.
 """
 
 from __future__ import annotations
@@ -16,37 +23,47 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
-
-import numpy as np
 
 from server import protocol
 from server.hub import StreamHub
-from server.store import Store
+from server.recorder import Recorder
 from server.worker import Event, LoopStats, LoopWorker, Rows, RunEnded, RunStarted
 
 log = logging.getLogger("quartercar.pump")
 
+STORAGE_STOPPED = "the run was stopped"
+
+
+@dataclass
+class _Open:
+    """A run between its RunStarted and its RunEnded, as the pump sees it."""
+
+    run_id: int
+    rate_hz: float
+    rows: int = 0  # rows seen so far
+    trip: str | None = None  # the storage reason, once the run was tripped for it
+
 
 class Pump(threading.Thread):
-    """Moves worker messages to the store and the hub until `stop()`."""
+    """Moves worker messages to the hub and the recorder until `stop()`."""
 
-    def __init__(self, worker: LoopWorker, store: Store, hub: StreamHub,
-                 loop: asyncio.AbstractEventLoop, *, commit_interval_s: float = 0.5) -> None:
+    def __init__(self, worker: LoopWorker, recorder: Recorder, hub: StreamHub,
+                 loop: asyncio.AbstractEventLoop, *, poll_s: float = 0.02) -> None:
         super().__init__(name="quartercar-pump", daemon=True)
         self.worker = worker
-        self.store = store
+        self.recorder = recorder
         self.hub = hub
         self.loop = loop
-        self.commit_interval_s = commit_interval_s
+        self.poll_s = poll_s
         self.stats: dict[str, Any] = {"rate_hz": None, "ticks": 0, "lateness_p50_ms": None,
                                       "lateness_p99_ms": None, "lateness_max_ms": None,
                                       "overruns": 0}
         self.listeners: list[Callable[[object], None]] = []
+        self.names: dict[int, str] = {}  # run id -> name, set by the rig before a start
         self.shutting_down = False  # set by the rig as the server stops
-        self._pending: list[Rows] = []
-        self._last_commit = time.monotonic()
+        self._open: _Open | None = None
         self._stopping = threading.Event()
 
     def stop(self) -> None:
@@ -55,29 +72,46 @@ class Pump(threading.Thread):
     def run(self) -> None:
         while not self._stopping.is_set():
             try:
-                messages = self.worker.poll(timeout_s=0.02)
+                messages = self.worker.poll(timeout_s=self.poll_s)
                 if not messages and not self.worker.alive:
-                    time.sleep(0.1)  # the loop process is gone: poll returns at once; don't spin
+                    time.sleep(self.poll_s)  # no loop process: poll returns at once
                 for message in messages:
                     self._handle(message)
-                if self._pending and time.monotonic() - self._last_commit >= \
-                        self.commit_interval_s:
-                    self._commit()
+                self._watch_storage(time.monotonic())
             except Exception:  # keep carrying messages: log, never die silently
                 log.exception("pump: a message could not be handled")
-        self._commit()
+
+    # -- the storage trip -----------------------------------------------------------------
+
+    def _watch_storage(self, now: float) -> None:
+        failure = self.recorder.check(now)
+        run = self._open
+        if failure is None or run is None or run.trip is not None:
+            return
+        self.worker.estop()  # actuator to zero at the loop's next tick; the run ends
+        run.trip = failure.reason
+        index = run.rows
+        event = {"index": index, "t": index / run.rate_hz, "kind": "trip",
+                 "limit": "storage", "reason": failure.reason}
+        self.recorder.add_event(run.run_id, event)
+        fields = {k: v for k, v in event.items() if k not in ("index", "kind")}
+        self._to_clients(protocol.dumps(protocol.event(run.run_id, index, "trip", **fields)))
+        log.error("run %d tripped: %s", run.run_id, failure.reason)
 
     # -- one message ----------------------------------------------------------------------
 
     def _handle(self, message: object) -> None:
         if isinstance(message, Rows):
-            self._pending.append(message)
             frame = protocol.encode_frame(message.run_id, message.first_index, message.rows)
             self._to_clients(frame)
+            self.recorder.append(message.run_id, message.first_index, message.rows)
+            if self._open is not None and self._open.run_id == message.run_id:
+                self._open.rows = message.first_index + len(message.rows)
         elif isinstance(message, RunStarted):
-            self.store.mark_running(message.run_id)
-            run = self.store.get_run(message.run_id)
-            info = protocol.RunInfo(message.run_id, run["name"] if run else "", "running")
+            self._open = _Open(message.run_id, message.rate_hz)
+            self.recorder.mark_running(message.run_id)
+            info = protocol.RunInfo(message.run_id, self.names.get(message.run_id, ""),
+                                    "running")
             from sim.rigloop import RIG_UNITS
 
             columns = list(message.columns)
@@ -88,8 +122,7 @@ class Pump(threading.Thread):
             text["t0_monotonic_s"] = message.t0_s
             self._to_clients(protocol.dumps(text))
         elif isinstance(message, Event):
-            self._commit()
-            self.store.add_event(message.run_id, message.event)
+            self.recorder.add_event(message.run_id, message.event)
             fields = {k: v for k, v in message.event.items() if k not in ("index", "kind")}
             text = protocol.event(message.run_id, int(message.event["index"]),
                                   str(message.event["kind"]), **fields)
@@ -97,36 +130,32 @@ class Pump(threading.Thread):
         elif isinstance(message, LoopStats):
             self.stats = {k: v for k, v in asdict(message).items() if k != "run_id"}
         elif isinstance(message, RunEnded):
-            self._commit()
-            if self.shutting_down and message.status == "stopped":
-                message = RunEnded(message.run_id, "interrupted", message.metrics,
-                                   "the server stopped while the run was going", message.trip)
-            # an estop or trip event has been sent already; an interrupted run has none
-            if message.status not in ("estopped", "interrupted"):
-                last = max(self.store.sample_count(message.run_id) - 1, 0)
-                run = self.store.get_run(message.run_id) or {}
-                t = last / run["rate_hz"] if run.get("rate_hz") else 0.0
-                end = {"index": last, "t": t, "kind": message.status, "error": message.error}
-                self.store.add_event(message.run_id, end)
-                text = protocol.event(message.run_id, last, message.status,
-                                      error=message.error)
-                self._to_clients(protocol.dumps(text))
-            self.store.finish(message.run_id, message.status, message.metrics, message.error)
+            message = self._end(message)
         for listener in self.listeners:
             listener(message)
 
-    def _commit(self) -> None:
-        """Write the pending frames, one transaction per run's contiguous block."""
-        start = 0
-        pending = self._pending
-        for end in range(1, len(pending) + 1):
-            if end == len(pending) or pending[end].run_id != pending[start].run_id:
-                block = [r.rows for r in pending[start:end]]
-                self.store.append_samples(pending[start].run_id, pending[start].first_index,
-                                          np.concatenate(block) if len(block) > 1 else block[0])
-                start = end
-        pending.clear()
-        self._last_commit = time.monotonic()
+    def _end(self, message: RunEnded) -> RunEnded:
+        run = self._open if self._open is not None and \
+            self._open.run_id == message.run_id else None
+        self._open = None
+        self.names.pop(message.run_id, None)
+        if run is not None and run.trip is not None:
+            error = f"{run.trip}; {STORAGE_STOPPED}" + (
+                f" ({message.error})" if message.error else "")
+            message = RunEnded(message.run_id, "failed", message.metrics, error, message.trip)
+        elif self.shutting_down and message.status == "stopped":
+            message = RunEnded(message.run_id, "interrupted", message.metrics,
+                               "the server stopped while the run was going", message.trip)
+        # an estop or trip event has been sent already; an interrupted run has none
+        if message.status not in ("estopped", "interrupted"):
+            last = max((run.rows if run is not None else 0) - 1, 0)
+            t = last / run.rate_hz if run is not None else 0.0
+            end = {"index": last, "t": t, "kind": message.status, "error": message.error}
+            self.recorder.add_event(message.run_id, end)
+            text = protocol.event(message.run_id, last, message.status, error=message.error)
+            self._to_clients(protocol.dumps(text))
+        self.recorder.finish(message.run_id, message.status, message.metrics, message.error)
+        return message
 
     def _to_clients(self, item: bytes | str) -> None:
         self.loop.call_soon_threadsafe(self.hub.broadcast, item)

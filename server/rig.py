@@ -1,9 +1,12 @@
-"""The rig as the web side sees it: one loop worker, the run store, the stream hub, the pump.
+"""The rig as the web side sees it: one loop worker and its supervisor, the run store and its
+recorder, the stream hub, the pump.
 
 `Rig` is created and closed by the app's lifespan and reached by handlers through
 `get_rig` (RigDep). It owns the rules that span those parts: one live run at a time (409),
-the scenario validated before anything is stored (422), gains through the safety gate before
-they reach the loop (409 with the reason), e-stop answered whatever else is going on.
+the scenario validated and its size capped before anything is stored (422), gains through
+the safety gate before they reach the loop (409 with the reason), e-stop answered whatever
+else is going on, no run started while the loop process is down or the store cannot write
+(503 with the reason; docs/safety.md §Storage failure, §Loop supervision), and `health()`.
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ from fastapi import HTTPException, Request
 
 from server.hub import StreamHub
 from server.pump import Pump
+from server.recorder import Recorder, StorageFailure, StorageUnavailableError
 from server.settings import Settings
 from server.store import Store
+from server.supervisor import Supervisor
 from server.worker import LoopWorker, RigUnavailable, WorkerBusy, WorkerError
 from sim.errors import ParameterError
 from sim.params import RigConfig
@@ -38,21 +43,31 @@ class Rig:
         self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s,
                                  rig_url=settings.rig if self.network else None)
         self.worker.start()
-        self.pump = Pump(self.worker, self.store, self.hub, loop)
-        self._lock = threading.Lock()
+        # a storage failure presses the e-stop from whichever thread finds it (server.pump)
+        self.recorder = Recorder(self.store, stall_s=settings.storage_stall_s,
+                                 on_failure=self._storage_failed)
+        self.recorder.start()
+        self.pump = Pump(self.worker, self.recorder, self.hub, loop)
+        self.supervisor = Supervisor(self.worker)
+        self._lock = threading.Lock()  # never held while waiting for the loop or the disk
         self._live: tuple[int, Scenario] | None = None
+        self._starting = False
         self._live_gains: dict[str, Any] = {}  # accepted live changes, for the gate
         self.pump.listeners.append(self._on_message)
         self.pump.start()
+        self.supervisor.start()
 
     def close(self) -> None:
         # a run cut short by the server stopping is "interrupted" (SPEC 7), not "stopped"
         self.pump.shutting_down = True
+        self.supervisor.stop()
+        self.supervisor.join(timeout=10.0)
         self.worker.close()
         self.pump.stop()
         self.pump.join(timeout=5.0)
         self.hub.close_all()
-        self.store.close()
+        if self.recorder.close(timeout_s=10.0):  # else a write hangs: leave the store open
+            self.store.close()
 
     # -- runs -----------------------------------------------------------------------------
 
@@ -78,30 +93,78 @@ class Rig:
             if not verdict.stable:
                 raise HTTPException(409, f"the gate refuses this test on the network rig: "
                                     f"{verdict.reason}")
+        self.check_run_size(validated)
         with self._lock:
             if self._live is not None:
                 raise HTTPException(409, f"run {self._live[0]} holds the rig; stop it first")
-            from sim.rigloop import RIG_COLUMNS
-            from sim.simulator import COLUMNS
+            if self._starting:
+                raise HTTPException(409, "another run is being started")
+            self._starting = True
+        try:
+            return self._start(validated, chosen)
+        finally:
+            with self._lock:
+                self._starting = False
 
-            run_id = self.store.create_run(validated.name, validated.to_mapping(),
-                                           self.config.describe(),
-                                           RIG_COLUMNS if self.network else COLUMNS,
-                                           validated.control_rate_hz, chosen)
-            try:
-                self.worker.start_run(run_id, validated.to_mapping(), chosen)
-            except WorkerBusy as exc:
-                self.store.finish(run_id, "failed", None, "the rig was busy")
-                raise HTTPException(409, str(exc)) from exc
-            except RigUnavailable as exc:  # the agent is not there, or does not fit
-                self.store.finish(run_id, "failed", None, str(exc))
-                raise HTTPException(503, str(exc)) from exc
-            except WorkerError as exc:  # the loop process is gone: say so, keep nothing live
-                self.store.finish(run_id, "failed", None, f"the rig's loop failed: {exc}")
-                raise HTTPException(503, f"the rig's loop is not running ({exc}); restart "
-                                    "the server") from exc
+    def check_run_size(self, scenario: Scenario) -> None:
+        """ParameterError (422) for a run over the cap: duration_s × control_rate_hz at most
+        settings.max_run_samples (docs/safety.md §Run size)."""
+        cap = self.settings.max_run_samples
+        samples = scenario.duration_s * scenario.control_rate_hz
+        if samples > cap + 1e-6:
+            raise ParameterError("duration_s", (
+                f"must be <= {cap / scenario.control_rate_hz:g} s at control_rate_hz "
+                f"{scenario.control_rate_hz:g}: duration_s x control_rate_hz = {samples:.0f} "
+                f"samples exceeds this server's max_run_samples = {cap} "
+                f"(QUARTERCAR_MAX_RUN_SAMPLES), got {scenario.duration_s:g}"))
+
+    def _start(self, validated: Scenario, chosen: str) -> dict[str, Any]:
+        """The start, with this thread the only one starting (`_starting`)."""
+        down = self.loop_problem()
+        if down is not None:  # refused before anything is stored
+            raise HTTPException(503, f"{down}; try again in a few seconds")
+        failure = self.recorder.failure
+        if failure is not None and self.recorder.probe(STORE_TIMEOUT_S) is not None:
+            raise HTTPException(503, refused_for(failure))
+        from sim.rigloop import RIG_COLUMNS
+        from sim.simulator import COLUMNS
+
+        try:
+            run_id = self.recorder.create_run(validated.name, validated.to_mapping(),
+                                              self.config.describe(),
+                                              RIG_COLUMNS if self.network else COLUMNS,
+                                              validated.control_rate_hz, chosen,
+                                              timeout_s=STORE_TIMEOUT_S)
+        except StorageUnavailableError as exc:
+            latched = self.recorder.failure
+            raise HTTPException(503, refused_for(latched) if latched else str(exc)) from exc
+        self.pump.names[run_id] = validated.name
+        with self._lock:  # live before the loop can end it: its RunEnded clears this
             self._live = (run_id, validated)
             self._live_gains = {}
+        try:
+            self.worker.start_run(run_id, validated.to_mapping(), chosen)
+        except WorkerError as exc:
+            with self._lock:
+                if self._live is not None and self._live[0] == run_id:
+                    self._live = None
+            self.pump.names.pop(run_id, None)
+            if isinstance(exc, WorkerBusy):
+                self.recorder.finish(run_id, "failed", None, "the rig was busy")
+                raise HTTPException(409, str(exc)) from exc
+            if isinstance(exc, RigUnavailable):  # the agent is not there, or does not fit
+                self.recorder.finish(run_id, "failed", None, str(exc))
+                raise HTTPException(503, str(exc)) from exc
+            # the loop process is gone: the supervisor restarts it
+            self.recorder.finish(run_id, "failed", None, f"the rig's loop failed: {exc}")
+            raise HTTPException(503, f"the rig's loop is not running ({exc}); it is being "
+                                "restarted: try again in a few seconds") from exc
+        except BaseException as exc:  # e.g. a ParameterError from the loop: nothing runs
+            with self._lock:
+                self._live = None
+            self.pump.names.pop(run_id, None)
+            self.recorder.finish(run_id, "failed", None, f"the loop refused the run: {exc}")
+            raise
         return {"id": run_id, "status": "queued"}
 
     def stop_run(self, run_id: int) -> dict[str, Any]:
@@ -163,6 +226,47 @@ class Rig:
     def stats(self) -> dict[str, Any]:
         return {"loop": dict(self.pump.stats), "clients": self.hub.stats()}
 
+    # -- health and the run records -------------------------------------------------------
+
+    def loop_problem(self) -> str | None:
+        """Why the loop process cannot take a run now (dead, or being restarted), or None."""
+        problem = self.supervisor.problem
+        if problem is None and not self.worker.alive:
+            reason = self.worker.exit_reason
+            problem = "the loop process is not running" + (f" ({reason})" if reason else "")
+        return problem
+
+    def health(self) -> dict[str, Any]:
+        """status "ok", or "degraded" with the problems (the loop process, the storage)."""
+        problems: list[dict[str, Any]] = []
+        loop_down = self.loop_problem()
+        if loop_down is not None:
+            problems.append({"part": "loop", "reason": loop_down})
+        failure = self.recorder.failure
+        if failure is not None:
+            problems.append({"part": "storage", "reason": failure.reason,
+                             "since": failure.since})
+        return {"status": "degraded" if problems else "ok", "problems": problems,
+                "loop_pid": self.worker.pid, "loop_restarts": self.supervisor.restarts}
+
+    def get_run(self, run_id: int) -> dict[str, Any] | None:
+        """The stored run, with its end as decided when that end is not stored yet (a
+        failing or slow store): the API never shows a run that ended as "running"."""
+        run = self.store.get_run(run_id)
+        if run is not None:
+            _overlay(run, self.recorder.ended(run_id))
+        return run
+
+    def list_runs(self, limit: int) -> list[dict[str, Any]]:
+        runs = self.store.list_runs(limit=limit)
+        for run in runs:
+            _overlay(run, self.recorder.ended(run["id"]))
+        return runs
+
+    def _storage_failed(self, failure: StorageFailure) -> None:
+        # any thread (the recorder's, the pump's): only the shared-memory e-stop, no lock
+        self.worker.estop()
+
     def _on_message(self, message: object) -> None:
         from server.worker import RunEnded
 
@@ -170,6 +274,22 @@ class Rig:
             with self._lock:
                 if self._live is not None and self._live[0] == message.run_id:
                     self._live = None
+
+
+STORE_TIMEOUT_S = 2.0
+"""How long a start request waits for the store (the probe, creating the run)."""
+
+
+def refused_for(failure: StorageFailure) -> str:
+    """The 503 text while the store is failing."""
+    return f"{failure.reason}; no run starts until the store can write again"
+
+
+def _overlay(run: dict[str, Any], ended: tuple[str, str | None] | None) -> None:
+    if ended is not None and run["status"] in ("queued", "running"):
+        run["status"], error = ended
+        if "error" in run:
+            run["error"] = error
 
 
 def _lqr_gain(config: RigConfig, gains: dict[str, Any]) -> list[float]:

@@ -45,6 +45,12 @@ class Settings(BaseSettings):
     client_queue_frames: int = Field(64, ge=2, le=10000,
                                      description="frames a slow client may lag before loss")
     stats_interval_s: float = Field(0.5, gt=0.0, le=10.0, description="stats message period")
+    max_run_samples: int = Field(600_000, ge=1, le=20_000_000,
+                                 description="cap on a run's duration_s x control_rate_hz "
+                                             "(10 min at 1 kHz); beyond: 422")
+    storage_stall_s: float = Field(3.0, gt=0.0, le=60.0,
+                                   description="a store write not done after this long is a "
+                                               "storage failure: the run trips")
 
     @field_validator("rig")
     @classmethod

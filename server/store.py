@@ -55,6 +55,8 @@ from server import tracecsv
 
 DATABASE = "runs.sqlite"
 LOCK_FILE = "runs.sqlite.lock"
+PROBE_FILE = "probe.tmp"
+"""Written and removed by Store.probe."""
 SCHEMA_VERSION = 1
 """PRAGMA user_version of the database this module writes; a newer one is refused."""
 STATUSES = ("queued", "running", "finished", "stopped", "estopped", "failed", "interrupted")
@@ -135,7 +137,12 @@ class Store:
     recovered: int
     """How many runs opening this store marked "interrupted"."""
 
-    def __init__(self, folder: str | os.PathLike[str]) -> None:
+    def __init__(self, folder: str | os.PathLike[str], *, max_bytes: int | None = None) -> None:
+        """Open (or create) the store of ``folder``. ``max_bytes``: a cap on the database
+        file (SQLite's max_page_count on the writing connection); a write beyond it fails
+        as on a full disk ("database or disk is full"). None: no cap but the disk's."""
+        if max_bytes is not None and (not _is_integer(max_bytes) or max_bytes < 1):
+            raise ValueError(f"max_bytes must be an integer >= 1 or None, got {max_bytes!r}")
         self.folder = Path(folder)
         self.path = self.folder / DATABASE
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -152,6 +159,8 @@ class Store:
                 raise RuntimeError(f"{self.path}: SQLite cannot use WAL here (got {mode!r})")
             self._create_schema()
             self.recovered = self._recover()
+            if max_bytes is not None:
+                self.limit_size(max_bytes)
         except BaseException:
             self.close()
             raise
@@ -225,6 +234,47 @@ class Store:
                 (INTERRUPTED,),
             )
             return cursor.rowcount
+
+    def limit_size(self, max_bytes: int) -> None:
+        """Cap the database file at about ``max_bytes`` from now on (whole pages, and never
+        below its current size); writes beyond fail with "database or disk is full"."""
+        with self._write_lock:
+            db = self._writer
+            if db is None:
+                raise RuntimeError("the store is closed")
+            page = int(db.execute("PRAGMA page_size").fetchone()[0])
+            db.execute(f"PRAGMA max_page_count = {max(1, int(max_bytes) // page)}")
+
+    def probe(self, n_bytes: int) -> None:
+        """Raise (sqlite3.Error or OSError) unless the store has room for ``n_bytes`` more
+        now, both in the folder's file system (a file of that size is written, synced and
+        removed) and in the database (a row of that size is inserted and rolled back).
+        Writes nothing that stays."""
+        if not _is_integer(n_bytes) or n_bytes < 0:
+            raise ValueError(f"n_bytes must be an integer >= 0, got {n_bytes!r}")
+        path = self.folder / PROBE_FILE
+        try:
+            with open(path, "wb") as f:
+                f.write(bytes(n_bytes))
+                f.flush()
+                os.fsync(f.fileno())
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        with self._write_lock:
+            db = self._writer
+            if db is None:
+                raise RuntimeError("the store is closed")
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                db.execute(
+                    "INSERT INTO runs (name, status, created_at, scenario, parameters, columns, "
+                    "rate_hz, pace) VALUES ('probe', 'queued', '', ?, '{}', '[]', 1, 'fast')",
+                    ("x" * n_bytes,),
+                )
+            finally:
+                if db.in_transaction:
+                    db.execute("ROLLBACK")
 
     def close(self) -> None:
         """Close every connection and release the folder; further calls raise RuntimeError.

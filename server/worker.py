@@ -117,6 +117,7 @@ PARENT_CHECK_S = 0.1
 START_LEAD_S = 1e-3
 """Tick 0 is due this long after the run is built, so sending RunStarted never makes it late."""
 REPLY_GRACE_S = 0.2
+DRAIN_S = 2.0
 FLAT_ROAD = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}
 
 _SEQ, _PRESS_T = 0, 1  # the e-stop counter and the perf_counter time of the last press
@@ -228,6 +229,7 @@ class LoopWorker:
         self._closed = False
         self._request_id = 0
         self._open_run: int | None = None  # RunStarted seen by poll(), RunEnded not yet
+        self._carry: list[Message] = []  # a replaced process's last messages, for poll()
         self._send_lock = threading.Lock()
         self._request_lock = threading.Lock()
         self._poll_lock = threading.Lock()
@@ -248,7 +250,34 @@ class LoopWorker:
             if self._closed:
                 raise WorkerGone("this worker is closed")
             if self._process is None:
-                self._spawn(timeout_s)
+                try:
+                    self._spawn(timeout_s)
+                except WorkerError:
+                    self.close()
+                    raise
+
+    def restart(self, timeout_s: float = 120.0) -> None:
+        """Replace the loop process (killed first if it still runs) by a new one and wait
+        until it is ready. What the old process sent is still returned by the next `poll()`,
+        and a run it was driving ends there "failed" with its exit code or signal. The e-stop
+        counter is kept: a run on the new process compares against its value at the run's
+        start. WorkerGone if the worker is closed or the new process does not come up (then
+        no process runs; call restart again)."""
+        with self._life_lock:
+            if self._closed:
+                raise WorkerGone("this worker is closed")
+            old = self._process
+            if old is not None:
+                if old.is_alive():
+                    old.kill()
+                old.join()
+                with self._poll_lock:  # what it sent, and the end of its run, for poll()
+                    self._carry += self._take(0.0, draining=True)
+                self._process = None
+                old.close()
+            self._close_pipes()
+            self._running.value = -1
+            self._spawn(timeout_s)
 
     def _spawn(self, timeout_s: float) -> None:
         cmd_read, cmd_write = self._ctx.Pipe(duplex=False)
@@ -266,11 +295,15 @@ class LoopWorker:
         self._data, self._replies = Inbox(data_read), Inbox(reply_read)
         try:
             self._await_reply(0, time.perf_counter() + timeout_s)
-        except WorkerBusy:
-            self.close()
-            raise WorkerGone(f"the loop process was not ready within {timeout_s:g} s") from None
-        except WorkerError:
-            self.close()
+        except WorkerError as exc:
+            process.kill()
+            process.join()
+            process.close()
+            self._process = None
+            self._close_pipes()
+            if isinstance(exc, WorkerBusy):
+                raise WorkerGone(f"the loop process was not ready within {timeout_s:g} s") \
+                    from None
             raise
 
     @property
@@ -281,6 +314,24 @@ class LoopWorker:
     @property
     def alive(self) -> bool:
         return self._process is not None and not self._closed and self._process.is_alive()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def exit_reason(self) -> str | None:
+        """How the loop process ended ("killed by signal SIGKILL", "exit code 1"); None while
+        it runs or before it started."""
+        process = self._process
+        if process is None or self._closed:
+            return None
+        with contextlib.suppress(ValueError):  # closed meanwhile by restart
+            code = process.exitcode
+            if code is None:
+                return None
+            return _describe_exit(code)
+        return None
 
     @property
     def running_run_id(self) -> int | None:
@@ -321,23 +372,37 @@ class LoopWorker:
         """The loop's messages since the last call, in order, waiting up to timeout_s for the
         first. If the loop process died during a run, that run ends "failed" here."""
         with self._poll_lock:
-            if self._data is None:
-                return []
-            messages: list[Message] = self._data.read(timeout_s)
-            for m in messages:
-                if isinstance(m, RunStarted):
-                    self._open_run = m.run_id
-                elif isinstance(m, RunEnded) and m.run_id == self._open_run:
-                    self._open_run = None
-            if self._data.eof and self._open_run is not None:
-                if self._process is not None:
-                    self._process.join(min(timeout_s, 0.1))  # its exit code, if it comes now
-                code = self._process.exitcode if self._process is not None else None
-                why = "the loop process ended during the run" + (
-                    f" (exit code {code})" if code is not None else "")
-                messages.append(RunEnded(self._open_run, "failed", None, why, None))
+            carried, self._carry = self._carry, []
+            if carried:
+                return carried
+            return self._take(timeout_s)
+
+    def _take(self, timeout_s: float, *, draining: bool = False) -> list[Message]:
+        """poll()'s work, with the poll lock held; `draining`: the process is dead, read
+        everything it sent."""
+        if self._data is None:
+            return []
+        messages: list[Message] = []
+        give_up = time.perf_counter() + DRAIN_S
+        while True:
+            messages += self._data.read(timeout_s)
+            if not draining or self._data.eof or time.perf_counter() > give_up:
+                break
+        for m in messages:
+            if isinstance(m, RunStarted):
+                self._open_run = m.run_id
+            elif isinstance(m, RunEnded) and m.run_id == self._open_run:
                 self._open_run = None
-            return messages
+        if self._data.eof and self._open_run is not None:
+            code = None
+            if self._process is not None:
+                self._process.join(max(min(timeout_s, 0.1), 0.0 if draining else 0.05))
+                code = self._process.exitcode
+            why = "the loop process died during the run" + (
+                f" ({_describe_exit(code)})" if code is not None else "")
+            messages.append(RunEnded(self._open_run, "failed", None, why, None))
+            self._open_run = None
+        return messages
 
     def close(self) -> None:
         """Stop a run if any (it ends "stopped"), end the process and join it. Idempotent."""
@@ -397,6 +462,16 @@ class LoopWorker:
                 raise WorkerGone("the loop process is gone")
             if remaining <= 0:
                 raise WorkerBusy("the loop did not answer in time; nothing was changed")
+
+
+def _describe_exit(code: int) -> str:
+    """A process's exit code as words: "exit code 1", "killed by signal SIGKILL"."""
+    if code >= 0:
+        return f"exit code {code}"
+    try:
+        return f"killed by signal {signal.Signals(-code).name}"
+    except ValueError:
+        return f"killed by signal {-code}"
 
 
 def _link_summary(run: NetworkRun) -> dict[str, Any]:
