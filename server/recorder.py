@@ -14,14 +14,14 @@ disk is full", "disk I/O error", an OSError) or that has not returned after `sta
 (`StallWatch`, checked by the pump every few ms with `check(now)`) latches a
 `StorageFailure`; `on_failure` is called once per latch (the pump: e-stop, trip the run).
 While latched:
-- the writes that failed, and every write but samples queued after them, are kept in order
-  ("owed") and retried every `retry_interval_s`; a run's samples after one of its sample
-  writes failed are dropped and counted (they would leave a gap);
+- the write that failed and every write but samples after it are kept in order ("owed");
+  samples are dropped and counted (`dropped`): a run's rows after a missing block would
+  leave a gap, and the run is being stopped anyway; `create_run` is refused;
 - `ended(run_id)` gives the status and error of a run whose end is not in the database yet,
   so the API reports "failed", not "running", meanwhile;
-- the latch clears when every owed write went through and `Store.probe(probe_bytes)` (room
-  for that much more, in the folder and in SQLite) succeeds: on the periodic retry, or on a
-  start request's `probe()`.
+- every `retry_interval_s`, and on a start request's `probe()`, `Store.probe(probe_bytes)`
+  checks for room (that much more, in the folder and in SQLite); when there is, the owed
+  writes go through in order, and once all did the latch clears.
 If the server stops while writes are owed they are lost, and the next start marks a run left
 "running" as "interrupted" (server.store).
 """
@@ -200,6 +200,11 @@ class Recorder(threading.Thread):
         with self._lock:
             return self._watch.longest_s
 
+    def write_going_for(self, now: float) -> float:
+        """Seconds the write in progress has been going (0 when none is)."""
+        with self._lock:
+            return self._watch.going_for(now)
+
     def check(self, now: float) -> StorageFailure | None:
         """The latched failure, latching a stall first if a write has gone on too long."""
         with self._lock:
@@ -306,13 +311,13 @@ class Recorder(threading.Thread):
             self._samples.append(item)
             return
         self._write_samples()  # what was queued before this goes first
+        failure = self.failure
         if isinstance(item, _Probe):
             self._recover()
             self._answer(item, None, None)
-        elif self._owed and isinstance(item, _Call):  # the storage is known to fail now
-            failure = self.failure
-            self._answer(item, None, failure.reason if failure else "storage: failing")
-        elif self._owed:  # in order: behind the writes that are waiting for the storage
+        elif failure is not None and isinstance(item, _Call):  # refused while failing
+            self._answer(item, None, failure.reason)
+        elif failure is not None or self._owed:  # kept, in order, for when the store works
             assert isinstance(item, _Write)
             self._owed.append(item)
         else:
@@ -371,7 +376,8 @@ class Recorder(threading.Thread):
             run_id, block = pending[start].run_id, pending[start:end]
             start = end
             n = sum(len(s.rows) for s in block)
-            if run_id in self._broken or self._owed:
+            if run_id in self._broken or self._owed or self.failure is not None:
+                self._broken.add(run_id)  # once one block is missing, the rest would not fit
                 self.dropped[run_id] += n
                 continue
             rows = np.concatenate([s.rows for s in block]) if len(block) > 1 else block[0].rows
@@ -383,20 +389,21 @@ class Recorder(threading.Thread):
                 self.dropped[run_id] += n
 
     def _recover(self) -> None:
-        """Retry the owed writes in order, then probe; clear the latch if all went through."""
+        """Probe; if the store has room again, write the owed writes in order and clear the
+        latch once all went through."""
         self._next_retry = time.monotonic() + self.retry_interval_s
-        while self._owed:
-            if not self._attempt(self._owed.popleft()):
-                # _attempt put it at the end: bring it back to the front
-                self._owed.rotate(1)
-                return
         ok, _, _ = self._guarded("probing for free space",
                                  lambda: self.store.probe(self.probe_bytes))
-        if ok:
-            with self._lock:
-                cleared, self._failure = self._failure, None
-            if cleared is not None:
-                log.warning("the store writes again (it failed: %s)", cleared.reason)
+        if not ok:
+            return
+        while self._owed:
+            if not self._attempt(self._owed.popleft()):
+                self._owed.rotate(1)  # _attempt put it at the end: back to the front
+                return
+        with self._lock:
+            cleared, self._failure = self._failure, None
+        if cleared is not None:
+            log.warning("the store writes again (it failed: %s)", cleared.reason)
 
     def _latch(self, reason: str) -> None:
         with self._lock:

@@ -235,6 +235,12 @@ class Store:
             )
             return cursor.rowcount
 
+    def size_bytes(self) -> int:
+        """The database's size now (pages × page size, the WAL's pages included)."""
+        with self._read() as db:
+            pages = int(db.execute("PRAGMA page_count").fetchone()[0])
+            return pages * int(db.execute("PRAGMA page_size").fetchone()[0])
+
     def limit_size(self, max_bytes: int) -> None:
         """Cap the database file at about ``max_bytes`` from now on (whole pages, and never
         below its current size); writes beyond fail with "database or disk is full"."""
