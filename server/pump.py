@@ -101,6 +101,9 @@ class Pump(threading.Thread):
     # -- one message ----------------------------------------------------------------------
 
     def _handle(self, message: object) -> None:
+        # first: a failure the recorder found (and pressed the e-stop for) trips the run
+        # before the loop's answer to that press is handled
+        self._watch_storage(time.monotonic())
         if isinstance(message, Rows):
             frame = protocol.encode_frame(message.run_id, message.first_index, message.rows)
             self._to_clients(frame)

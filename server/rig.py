@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from typing import Any
 
 from fastapi import HTTPException, Request
@@ -48,7 +49,7 @@ class Rig:
                                  on_failure=self._storage_failed)
         self.recorder.start()
         self.pump = Pump(self.worker, self.recorder, self.hub, loop)
-        self.supervisor = Supervisor(self.worker)
+        self.supervisor = Supervisor(self.worker, spare=settings.loop_spare)
         self._lock = threading.Lock()  # never held while waiting for the loop or the disk
         self._live: tuple[int, Scenario] | None = None
         self._starting = False
@@ -241,13 +242,17 @@ class Rig:
         problems: list[dict[str, Any]] = []
         loop_down = self.loop_problem()
         if loop_down is not None:
-            problems.append({"part": "loop", "reason": loop_down})
+            problems.append({"part": "loop", "reason": loop_down, "down": True})
+        elif (recent := self.supervisor.recent_death(time.monotonic())) is not None:
+            problems.append({"part": "loop", "reason": recent, "down": False})
         failure = self.recorder.failure
         if failure is not None:
             problems.append({"part": "storage", "reason": failure.reason,
                              "since": failure.since})
         return {"status": "degraded" if problems else "ok", "problems": problems,
-                "loop_pid": self.worker.pid, "loop_restarts": self.supervisor.restarts}
+                "loop_pid": self.worker.pid, "loop_restarts": self.supervisor.restarts,
+                "loop_spare": ("ready" if self.worker.spare_ready else
+                               "starting" if self.worker.has_spare else None)}
 
     def get_run(self, run_id: int) -> dict[str, Any] | None:
         """The stored run, with its end as decided when that end is not stored yet (a

@@ -48,6 +48,8 @@ class Settings(BaseSettings):
     max_run_samples: int = Field(600_000, ge=1, le=20_000_000,
                                  description="cap on a run's duration_s x control_rate_hz "
                                              "(10 min at 1 kHz); beyond: 422")
+    loop_spare: bool = Field(True, description="keep a warm spare loop process, so that a "
+                                               "dead one is replaced at once")
     storage_stall_s: float = Field(3.0, gt=0.0, le=60.0,
                                    description="a store write not done after this long is a "
                                                "storage failure: the run trips")

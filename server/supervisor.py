@@ -13,6 +13,12 @@ so a process that keeps dying is restarted at most once per `max_backoff_s` (30 
 process that ran `stable_s` (60 s) or longer before it died counts as the first death again.
 A restart that fails (the new process does not come up) counts as a death.
 
+Spare. With `spare` (the server's setting `loop_spare`, on by default), a second loop
+process is kept warm beside the first (`LoopWorker.launch_spare`): a restart takes it, so the
+replacement is ready at once instead of after the seconds a new process needs to import and
+load the simulator (6-10 s on the loaded development VM); a new spare is launched right
+after. A spare that dies by itself is relaunched with the same backoff.
+
 The run that was going when the process died has already been failed with the exit code or
 signal by `LoopWorker` (its RunEnded reaches the pump as any other). The e-stop counter lives
 in shared memory owned by the worker, not by the process: a press while no process runs only
@@ -34,6 +40,9 @@ log = logging.getLogger("quartercar.supervisor")
 FIRST_BACKOFF_S = 1.0
 MAX_BACKOFF_S = 30.0
 STABLE_S = 60.0
+RECENT_S = 60.0
+"""/api/health stays "degraded" this long after a death, also once the process is replaced
+(a replacement from the spare takes well under the time a client polls in)."""
 RESTART_TIMEOUT_S = 120.0
 """How long a new loop process may take to be ready (it loads the compiled simulator)."""
 
@@ -98,21 +107,34 @@ class Supervisor(threading.Thread):
     """
 
     def __init__(self, worker: LoopWorker, backoff: RestartBackoff | None = None, *,
-                 interval_s: float = 0.1, restart_timeout_s: float = RESTART_TIMEOUT_S) -> None:
+                 spare: bool = True, interval_s: float = 0.1,
+                 restart_timeout_s: float = RESTART_TIMEOUT_S) -> None:
         super().__init__(name="quartercar-supervisor", daemon=True)
         self.worker = worker
         self.backoff = backoff if backoff is not None else RestartBackoff()
+        self.spare = spare
+        self.spare_backoff = RestartBackoff()  # a spare that keeps dying is not relaunched
         self.interval_s = interval_s
         self.restart_timeout_s = restart_timeout_s
         self._stopping = threading.Event()
         self._lock = threading.Lock()
         self._problem: str | None = None
+        self._death: tuple[str, float] | None = None  # the last death: its reason and time
+        self._replaced: tuple[str, float] | None = None
         self.backoff.started(time.monotonic())
 
     @property
     def problem(self) -> str | None:
+        """Why no loop process can take a run now (dead, being restarted), or None."""
         with self._lock:
             return self._problem
+
+    def recent_death(self, now: float) -> str | None:
+        """The last death and its replacement, for RECENT_S after the death (None after)."""
+        with self._lock:
+            if self._replaced is None or now - self._replaced[1] > RECENT_S:
+                return None
+            return self._replaced[0]
 
     @property
     def restarts(self) -> int:
@@ -125,13 +147,18 @@ class Supervisor(threading.Thread):
         while not self._stopping.wait(self.interval_s):
             if self.worker.closed:
                 return
-            if self.worker.alive:
-                continue
             now = time.monotonic()
+            if self.worker.alive:
+                if self.spare and not self.worker.has_spare:
+                    self._keep_a_spare(now)
+                continue
             if self.backoff.due_at is None:  # just found dead
                 why = self.worker.exit_reason or "it is not running"
                 due = self.backoff.died(now)
-                self._set_problem(f"the loop process died ({why}) at {_now()}; restarting")
+                text = f"the loop process died ({why}) at {_now()}"
+                with self._lock:
+                    self._death = (text, now)
+                self._set_problem(f"{text}; restarting")
                 log.warning("the loop process died (%s); restart in %.1f s (death %d in a row)",
                             why, due - now, self.backoff.deaths_in_a_row)
             if self.backoff.due(now) and not self._stopping.is_set():
@@ -148,10 +175,27 @@ class Supervisor(threading.Thread):
             log.error("the loop process could not be restarted (%s); next try in %.1f s",
                       exc, due - now)
             return
-        self.backoff.started(time.monotonic())
+        now = time.monotonic()
+        self.backoff.started(now)
+        with self._lock:
+            if self._death is not None:
+                self._replaced = (f"{self._death[0]}; replaced by pid {self.worker.pid}",
+                                  self._death[1])
         self._set_problem(None)
         log.warning("the loop process was restarted (pid %s, restart %d)", self.worker.pid,
                     self.backoff.restarts)
+        if self.spare:  # the spare was taken (or there was none): the next one, at once
+            self.worker.launch_spare()
+            self.spare_backoff.started(now)
+
+    def _keep_a_spare(self, now: float) -> None:
+        """No spare process: launch one, at once the first time and after a restart took
+        it, with the backoff when spares die by themselves."""
+        if self.spare_backoff.due_at is None:
+            self.spare_backoff.died(now)
+        if self.spare_backoff.due(now):
+            self.worker.launch_spare()
+            self.spare_backoff.started(now)
 
     def _set_problem(self, text: str | None) -> None:
         with self._lock:

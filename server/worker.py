@@ -230,6 +230,7 @@ class LoopWorker:
         self._request_id = 0
         self._open_run: int | None = None  # RunStarted seen by poll(), RunEnded not yet
         self._carry: list[Message] = []  # a replaced process's last messages, for poll()
+        self._spare: _Spare | None = None  # a warm process for restart (launch_spare)
         self._send_lock = threading.Lock()
         self._request_lock = threading.Lock()
         self._poll_lock = threading.Lock()
@@ -257,12 +258,12 @@ class LoopWorker:
                     raise
 
     def restart(self, timeout_s: float = 120.0) -> None:
-        """Replace the loop process (killed first if it still runs) by a new one and wait
-        until it is ready. What the old process sent is still returned by the next `poll()`,
-        and a run it was driving ends there "failed" with its exit code or signal. The e-stop
-        counter is kept: a run on the new process compares against its value at the run's
-        start. WorkerGone if the worker is closed or the new process does not come up (then
-        no process runs; call restart again)."""
+        """Replace the loop process (killed first if it still runs) by the spare process
+        (`launch_spare`) or a new one, and wait until it is ready. What the old process sent
+        is still returned by the next `poll()`, and a run it was driving ends there "failed"
+        with its exit code or signal. The e-stop counter is kept: a run on the new process
+        compares against its value at the run's start. WorkerGone if the worker is closed or
+        the new process does not come up (then no process runs; call restart again)."""
         with self._life_lock:
             if self._closed:
                 raise WorkerGone("this worker is closed")
@@ -277,9 +278,50 @@ class LoopWorker:
                 old.close()
             self._close_pipes()
             self._running.value = -1
-            self._spawn(timeout_s)
+            spare, self._spare = self._spare, None
+            if spare is not None and not spare.process.is_alive():
+                _discard(spare)
+                spare = None
+            self._spawn(timeout_s, spare)
 
-    def _spawn(self, timeout_s: float) -> None:
+    def launch_spare(self) -> None:
+        """Start a spare loop process in the background, if none is there or it died; it
+        warms up (imports, compiled code) while the current one runs, and `restart` takes it
+        instead of spawning a new one: a replacement in well under a second instead of the
+        seconds a spawn takes. Returns at once."""
+        with self._life_lock:
+            if self._closed or self._process is None:
+                return
+            if self._spare is not None:
+                if self._spare.process.is_alive():
+                    return
+                _discard(self._spare)
+            self._spare = self._launch()
+
+    @property
+    def has_spare(self) -> bool:
+        """Whether a spare process is there (ready or still warming up)."""
+        spare = self._spare
+        return spare is not None and spare.process.is_alive()
+
+    @property
+    def spare_ready(self) -> bool:
+        """Whether a spare process is there and ready: a restart now takes no time."""
+        with self._life_lock:
+            spare = self._spare
+            if spare is None or not spare.process.is_alive():
+                return False
+            if not spare.ready:
+                for request_id, status, _ in spare.replies.read(0.0):
+                    if request_id == 0 and status == "ok":
+                        spare.ready = True
+                    elif request_id == 0:  # it could not start: a restart spawns anew
+                        _discard(spare)
+                        self._spare = None
+                        return False
+            return spare.ready
+
+    def _launch(self) -> _Spare:
         cmd_read, cmd_write = self._ctx.Pipe(duplex=False)
         data_read, data_write = self._ctx.Pipe(duplex=False)
         reply_read, reply_write = self._ctx.Pipe(duplex=False)
@@ -291,10 +333,17 @@ class LoopWorker:
         process.start()
         for end in (cmd_read, data_write, reply_write):
             end.close()
-        self._process, self._cmd = process, cmd_write
-        self._data, self._replies = Inbox(data_read), Inbox(reply_read)
+        return _Spare(process, cmd_write, Inbox(data_read), Inbox(reply_read))
+
+    def _spawn(self, timeout_s: float, spare: _Spare | None = None) -> None:
+        """Make `spare` (or a new process) the loop process and wait until it is ready."""
+        spare = spare if spare is not None else self._launch()
+        process = spare.process
+        self._process, self._cmd = process, spare.cmd
+        self._data, self._replies = spare.data, spare.replies
         try:
-            self._await_reply(0, time.perf_counter() + timeout_s)
+            if not spare.ready:
+                self._await_reply(0, time.perf_counter() + timeout_s)
         except WorkerError as exc:
             process.kill()
             process.join()
@@ -410,6 +459,9 @@ class LoopWorker:
             if self._closed:
                 return
             self._closed = True
+            if self._spare is not None:
+                _discard(self._spare)
+                self._spare = None
             process = self._process
             if process is not None:
                 with contextlib.suppress(WorkerGone):
@@ -462,6 +514,30 @@ class LoopWorker:
                 raise WorkerGone("the loop process is gone")
             if remaining <= 0:
                 raise WorkerBusy("the loop did not answer in time; nothing was changed")
+
+
+@dataclass(eq=False)
+class _Spare:
+    """A loop process and the web side's ends of its pipes."""
+
+    process: SpawnProcess
+    cmd: Connection
+    data: Inbox
+    replies: Inbox
+    ready: bool = False  # its "ready" reply was read
+
+
+def _discard(spare: _Spare) -> None:
+    """End a spare process (quit, else kill) and close its pipes."""
+    with contextlib.suppress(OSError):
+        spare.cmd.send(("quit",))
+    spare.process.join(2.0)
+    if spare.process.is_alive():
+        spare.process.kill()
+        spare.process.join()
+    spare.process.close()
+    for conn in (spare.cmd, spare.data.conn, spare.replies.conn):
+        conn.close()
 
 
 def _describe_exit(code: int) -> str:

@@ -32,10 +32,11 @@ class Server:
     the same port and folder."""
 
     def __init__(self, data: Path, port: int | None = None, token: str | None = None,
-                 rig: str | None = None) -> None:
+                 rig: str | None = None, env: dict[str, str] | None = None) -> None:
         self.data = data
         self.token = token
         self.rig = rig
+        self.env = env  # extra environment (QUARTERCAR_… settings)
         self.port = port if port is not None else free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[str] | None = None
@@ -47,7 +48,7 @@ class Server:
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
              "--data", str(self.data), *token, *rig],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            start_new_session=True)
+            start_new_session=True, env={**os.environ, **(self.env or {})})
         deadline = time.monotonic() + timeout_s  # the first start may compile the simulator
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

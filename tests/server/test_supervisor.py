@@ -74,13 +74,19 @@ def _until_end(worker: LoopWorker, run_id: int, timeout_s: float) -> list[Messag
 
 
 @pytest.mark.slow
-def test_a_killed_loop_process_fails_its_run_and_is_replaced() -> None:
+@pytest.mark.parametrize("spare", [True, False], ids=["spare", "no-spare"])
+def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> None:
     with LoopWorker(RigConfig(), realtime_priority=False) as worker:
-        supervisor = Supervisor(worker, RestartBackoff(), interval_s=0.05)
+        supervisor = Supervisor(worker, RestartBackoff(), spare=spare, interval_s=0.05)
         supervisor.start()
         try:
             first_pid = worker.pid
             assert first_pid is not None
+            if spare:
+                deadline = time.monotonic() + 10.0
+                while not worker.has_spare:
+                    assert time.monotonic() < deadline, "no spare was launched"
+                    time.sleep(0.05)
             worker.start_run(1, dict(preset("bump-passive"), duration_s=30.0), "realtime")
             messages: list[Message] = []
             while not any(isinstance(m, RunStarted) for m in messages):
@@ -97,6 +103,7 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced() -> None:
                 time.sleep(0.05)
             assert worker.pid not in (None, first_pid)
             assert supervisor.restarts == 1
+            assert worker.has_spare == spare  # a new spare at once after the restart
             # the new process inherits no stale press: the next run finishes
             worker.start_run(2, dict(preset("bump-passive"), duration_s=1.0), "fast")
             end = [m for m in _until_end(worker, 2, 30.0) if isinstance(m, RunEnded)][-1]

@@ -327,7 +327,8 @@ def test_a_limit_trip_ends_the_run_estopped_with_the_trip() -> None:
         os.kill(w.pid, signal.SIGKILL)
         dead = finish(w, run_id + 1, t, before=before)
         assert dead.ended.status == "failed"
-        assert "loop process ended during the run" in str(dead.ended.error)
+        assert dead.ended.error == ("the loop process died during the run (killed by signal "
+                                   "SIGKILL)")
         gone = time.perf_counter() + 1.0
         while w.alive and time.perf_counter() < gone:
             time.sleep(0.01)
