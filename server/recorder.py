@@ -18,7 +18,8 @@ While latched:
   samples are dropped and counted (`dropped`): a run's rows after a missing block would
   leave a gap, and the run is being stopped anyway; `create_run` is refused;
 - `ended(run_id)` gives the status and error of a run whose end is not in the database yet,
-  so the API reports "failed", not "running", meanwhile;
+  so the API reports "failed", not "running", meanwhile (on a working store it gives None:
+  a run the API shows ended has all its rows stored);
 - every `retry_interval_s`, and on a start request's `probe()`, `Store.probe(probe_bytes)`
   checks for room (that much more, in the folder and in SQLite); when there is, the owed
   writes go through in order, and once all did the latch clears.
@@ -186,9 +187,11 @@ class Recorder(threading.Thread):
                          end_of=run_id))
 
     def ended(self, run_id: int) -> tuple[str, str | None] | None:
-        """(status, error) of the run's end while it is queued or owed, not in the store."""
+        """(status, error) of the run's end while the storage is failing and that end is not
+        in the store yet (queued or owed). None otherwise, also while an end is only queued
+        on a working store: a reader that sees a run ended must find all its rows stored."""
         with self._lock:
-            return self._ends.get(run_id)
+            return self._ends.get(run_id) if self._failure is not None else None
 
     @property
     def failure(self) -> StorageFailure | None:

@@ -27,6 +27,11 @@ def rows(first: int, n: int) -> np.ndarray:
             ).reshape(n, WIDTH)
 
 
+def status(store: Store, run_id: int) -> str | None:
+    run = store.get_run(run_id)
+    return None if run is None else str(run["status"])
+
+
 def until(condition: Callable[[], bool], timeout_s: float = 20.0) -> None:
     deadline = time.monotonic() + timeout_s
     while not condition():
@@ -103,7 +108,8 @@ def test_writes_arrive_in_order_and_samples_in_blocks(store: Store) -> None:
             recorder.append(run_id, first, rows(first, 25))
         recorder.add_event(run_id, {"index": 999, "t": 0.999, "kind": "finished"})
         recorder.finish(run_id, "finished", {"rms": 1.0}, None)
-        until(lambda: recorder.ended(run_id) is None)
+        assert recorder.ended(run_id) is None  # the store works: its own status counts
+        until(lambda: status(store, run_id) == "finished")
     finally:
         assert recorder.close()
     run = store.get_run(run_id)
@@ -122,7 +128,7 @@ def test_a_full_database_latches_once_keeps_what_was_stored_and_owes_the_end(
         before = new_run(recorder)  # a whole earlier run, which must survive
         recorder.append(before, 0, rows(0, 500))
         recorder.finish(before, "finished", {"rms": 2.0}, None)
-        until(lambda: recorder.ended(before) is None)
+        until(lambda: status(store, before) == "finished")
         kept = store.read_samples(before)
         store.limit_size(store.size_bytes() + 64 * 1024)  # room for ~300 rows more
         run_id = new_run(recorder)
@@ -198,8 +204,8 @@ def test_a_write_stalled_past_the_limit_latches_and_clears_when_it_returns(
             other.execute("COMMIT")
             other.close()
         until(lambda: recorder.failure is None)  # the probe after the write came back
-        until(lambda: recorder.ended(run_id) is None)
-        assert store.sample_count(run_id) == 10  # queued behind the stall, nothing lost
-        assert store.get_run(run_id)["status"] == "failed"  # type: ignore[index]
+        assert recorder.ended(run_id) is None
+        until(lambda: status(store, run_id) == "failed")
+        assert store.sample_count(run_id) == 10  # the stalled write went through
     finally:
         assert recorder.close()
