@@ -11,8 +11,8 @@ Storage trip (docs/safety.md §Storage failure). Every pass (at most `poll_s` ap
 asks the recorder whether the storage failed (`Recorder.check`, which also latches a write
 stalled past `storage_stall_s`). A failure during a run presses the e-stop (the loop zeroes
 the actuator at its next tick and ends the run), sends a "trip" event naming the storage
-reason, and the run's RunEnded becomes "failed" with the error "<reason>; the run was
-stopped". The recorder's own `on_failure` presses the e-stop too, from the writer thread, so
+reason, and the run's RunEnded becomes "failed" (metrics null) with the error "<reason>; the
+run was stopped". The recorder's own `on_failure` presses the e-stop too, from the writer thread, so
 the press does not wait for the pump's next pass.
 """
 
@@ -145,7 +145,8 @@ class Pump(threading.Thread):
         if run is not None and run.trip is not None:
             error = f"{run.trip}; {STORAGE_STOPPED}" + (
                 f" ({message.error})" if message.error else "")
-            message = RunEnded(message.run_id, "failed", message.metrics, error, message.trip)
+            # metrics null, as for every failed run: they would cover rows never stored
+            message = RunEnded(message.run_id, "failed", None, error, message.trip)
         elif self.shutting_down and message.status == "stopped":
             message = RunEnded(message.run_id, "interrupted", message.metrics,
                                "the server stopped while the run was going", message.trip)
