@@ -17,7 +17,9 @@ Spare. With `spare` (the server's setting `loop_spare`, on by default), a second
 process is kept warm beside the first (`LoopWorker.launch_spare`): a restart takes it, so the
 replacement is ready at once instead of after the seconds a new process needs to import and
 load the simulator (6-10 s on the loaded development VM); a new spare is launched right
-after. A spare that dies by itself is relaunched with the same backoff.
+after. A spare warms up at SCHED_IDLE (Linux): only on CPU time nothing else wants, so it
+never slows the live loop or the web side; it gets the normal policy when it takes over. A
+spare that dies by itself is relaunched with the same backoff.
 
 The run that was going when the process died has already been failed with the exit code or
 signal by `LoopWorker` (its RunEnded reaches the pump as any other). The e-stop counter lives

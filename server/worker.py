@@ -297,12 +297,19 @@ class LoopWorker:
                     return
                 _discard(self._spare)
             self._spare = self._launch()
+            # it warms up only on CPU time nobody else wants: never at the live rig's cost
+            _set_idle_priority(self._spare.process.pid, True)
 
     @property
     def has_spare(self) -> bool:
         """Whether a spare process is there (ready or still warming up)."""
         spare = self._spare
         return spare is not None and spare.process.is_alive()
+
+    @property
+    def spare_pid(self) -> int | None:
+        spare = self._spare
+        return None if spare is None else spare.process.pid
 
     @property
     def spare_ready(self) -> bool:
@@ -339,6 +346,7 @@ class LoopWorker:
         """Make `spare` (or a new process) the loop process and wait until it is ready."""
         spare = spare if spare is not None else self._launch()
         process = spare.process
+        _set_idle_priority(process.pid, False)  # a spare (if it is one) now runs as any
         self._process, self._cmd = process, spare.cmd
         self._data, self._replies = spare.data, spare.replies
         try:
@@ -525,6 +533,22 @@ class _Spare:
     data: Inbox
     replies: Inbox
     ready: bool = False  # its "ready" reply was read
+
+
+def _set_idle_priority(pid: int | None, on: bool) -> None:
+    """SCHED_IDLE (on) or the normal policy (off) for every thread of process `pid`, where
+    Linux permits it (an unprivileged process may go back from SCHED_IDLE to SCHED_OTHER at
+    nice 0 since Linux 2.6.39); elsewhere nothing."""
+    if pid is None or not hasattr(os, "SCHED_IDLE"):
+        return
+    policy = os.SCHED_IDLE if on else os.SCHED_OTHER
+    try:
+        threads = [int(tid) for tid in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        threads = [pid]
+    for tid in threads:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, policy, os.sched_param(0))
 
 
 def _discard(spare: _Spare) -> None:

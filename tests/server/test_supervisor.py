@@ -87,6 +87,10 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
                 while not worker.has_spare:
                     assert time.monotonic() < deadline, "no spare was launched"
                     time.sleep(0.05)
+                spare_pid = worker.spare_pid
+                assert spare_pid is not None
+                # it warms up on idle CPU time only
+                assert os.sched_getscheduler(spare_pid) == os.SCHED_IDLE
             worker.start_run(1, dict(preset("bump-passive"), duration_s=30.0), "realtime")
             messages: list[Message] = []
             while not any(isinstance(m, RunStarted) for m in messages):
@@ -104,6 +108,9 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
             assert worker.pid not in (None, first_pid)
             assert supervisor.restarts == 1
             assert worker.has_spare == spare  # a new spare at once after the restart
+            if spare:
+                assert worker.pid == spare_pid  # the spare took over, at the normal policy
+                assert os.sched_getscheduler(spare_pid) == os.SCHED_OTHER
             # the new process inherits no stale press: the next run finishes
             worker.start_run(2, dict(preset("bump-passive"), duration_s=1.0), "fast")
             end = [m for m in _until_end(worker, 2, 30.0) if isinstance(m, RunEnded)][-1]
