@@ -124,9 +124,10 @@ class Rig:
         down = self.loop_problem()
         if down is not None:  # refused before anything is stored
             raise HTTPException(503, f"{down}; try again in a few seconds")
-        failure = self.recorder.failure
-        if failure is not None and self.recorder.probe(STORE_TIMEOUT_S) is not None:
-            raise HTTPException(503, refused_for(failure))
+        if self.recorder.failure is not None:
+            still = self.recorder.probe(STORE_TIMEOUT_S)
+            if still is not None:
+                raise HTTPException(503, refused_for(still))
         from sim.rigloop import RIG_COLUMNS
         from sim.simulator import COLUMNS
 
@@ -255,8 +256,8 @@ class Rig:
                                "starting" if self.worker.has_spare else None)}
 
     def get_run(self, run_id: int) -> dict[str, Any] | None:
-        """The stored run, with its end as decided when that end is not stored yet (a
-        failing or slow store): the API never shows a run that ended as "running"."""
+        """The stored run, with its end as decided when the store is failing and that end
+        is not stored yet: the API never shows a run that ended as "running"."""
         run = self.store.get_run(run_id)
         if run is not None:
             _overlay(run, self.recorder.ended(run_id))

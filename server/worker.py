@@ -231,6 +231,7 @@ class LoopWorker:
         self._open_run: int | None = None  # RunStarted seen by poll(), RunEnded not yet
         self._carry: list[Message] = []  # a replaced process's last messages, for poll()
         self._spare: _Spare | None = None  # a warm process for restart (launch_spare)
+        self._spare_lock = threading.Lock()  # self._spare and its replies; held briefly
         self._send_lock = threading.Lock()
         self._request_lock = threading.Lock()
         self._poll_lock = threading.Lock()
@@ -278,8 +279,8 @@ class LoopWorker:
                 old.close()
             self._close_pipes()
             self._running.value = -1
-            spare, self._spare = self._spare, None
-            if spare is not None and not spare.process.is_alive():
+            spare = self._take_spare()
+            if spare is not None and (spare.failed or not spare.process.is_alive()):
                 _discard(spare)
                 spare = None
             self._spawn(timeout_s, spare)
@@ -292,40 +293,49 @@ class LoopWorker:
         with self._life_lock:
             if self._closed or self._process is None:
                 return
-            if self._spare is not None:
-                if self._spare.process.is_alive():
-                    return
-                _discard(self._spare)
-            self._spare = self._launch()
+            if self.has_spare:
+                return
+            dead = self._take_spare()
+            if dead is not None:
+                _discard(dead)
+            spare = self._launch()
             # it warms up only on CPU time nobody else wants: never at the live rig's cost
-            _set_idle_priority(self._spare.process.pid, True)
+            _set_idle_priority(spare.process.pid, True)
+            with self._spare_lock:
+                self._spare = spare
+
+    def _take_spare(self) -> _Spare | None:
+        """The spare, no longer the worker's: nobody else reads its pipes from now on."""
+        with self._spare_lock:
+            spare, self._spare = self._spare, None
+        return spare
 
     @property
     def has_spare(self) -> bool:
         """Whether a spare process is there (ready or still warming up)."""
-        spare = self._spare
-        return spare is not None and spare.process.is_alive()
+        with self._spare_lock:
+            spare = self._spare
+            return spare is not None and not spare.failed and spare.process.is_alive()
 
     @property
     def spare_pid(self) -> int | None:
-        spare = self._spare
-        return None if spare is None else spare.process.pid
+        with self._spare_lock:
+            spare = self._spare
+            return None if spare is None else spare.process.pid
 
     @property
     def spare_ready(self) -> bool:
-        """Whether a spare process is there and ready: a restart now takes no time."""
-        with self._life_lock:
+        """Whether a spare process is there and ready: a restart now takes no time. Never
+        waits (it may be asked on the event loop), never kills anything."""
+        with self._spare_lock:
             spare = self._spare
             if spare is None or not spare.process.is_alive():
                 return False
             if not spare.ready:
                 for request_id, status, _ in spare.replies.read(0.0):
-                    if request_id == 0 and status == "ok":
-                        spare.ready = True
-                    elif request_id == 0:  # it could not start: a restart spawns anew
-                        _discard(spare)
-                        self._spare = None
-                        return False
+                    if request_id == 0:
+                        spare.ready = status == "ok"
+                        spare.failed = status != "ok"  # launch_spare replaces it
             return spare.ready
 
     def _launch(self) -> _Spare:
@@ -355,8 +365,8 @@ class LoopWorker:
         except WorkerError as exc:
             process.kill()
             process.join()
-            process.close()
             self._process = None
+            process.close()
             self._close_pipes()
             if isinstance(exc, WorkerBusy):
                 raise WorkerGone(f"the loop process was not ready within {timeout_s:g} s") \
@@ -453,7 +463,7 @@ class LoopWorker:
         if self._data.eof and self._open_run is not None:
             code = None
             if self._process is not None:
-                self._process.join(max(min(timeout_s, 0.1), 0.0 if draining else 0.05))
+                self._process.join(1.0)  # its exit code: it is dead, this is quick
                 code = self._process.exitcode
             why = "the loop process died during the run" + (
                 f" ({_describe_exit(code)})" if code is not None else "")
@@ -467,9 +477,9 @@ class LoopWorker:
             if self._closed:
                 return
             self._closed = True
-            if self._spare is not None:
-                _discard(self._spare)
-                self._spare = None
+            spare = self._take_spare()
+            if spare is not None:
+                _discard(spare)
             process = self._process
             if process is not None:
                 with contextlib.suppress(WorkerGone):
@@ -533,6 +543,7 @@ class _Spare:
     data: Inbox
     replies: Inbox
     ready: bool = False  # its "ready" reply was read
+    failed: bool = False  # its reply said it could not start
 
 
 def _set_idle_priority(pid: int | None, on: bool) -> None:
