@@ -107,10 +107,15 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
                 time.sleep(0.05)
             assert worker.pid not in (None, first_pid)
             assert supervisor.restarts == 1
-            assert worker.has_spare == spare  # a new spare at once after the restart
             if spare:
-                assert worker.pid == spare_pid  # the spare took over, at the normal policy
+                assert worker.pid == spare_pid  # the old spare took over, normal policy
                 assert os.sched_getscheduler(spare_pid) == os.SCHED_OTHER
+                while not worker.has_spare:  # and a new spare is launched right after
+                    assert time.monotonic() < deadline, "no new spare after the restart"
+                    time.sleep(0.05)
+                assert worker.spare_pid != spare_pid
+            else:
+                assert not worker.has_spare
             # the new process inherits no stale press: the next run finishes
             worker.start_run(2, dict(preset("bump-passive"), duration_s=1.0), "fast")
             end = [m for m in _until_end(worker, 2, 30.0) if isinstance(m, RunEnded)][-1]
