@@ -46,6 +46,12 @@ Replies to requests (start, gains) use a second pipe of the same kind, so `poll(
 request never read each other's messages. Messages are read with `poll()`; the fd transport
 needs POSIX (Linux, macOS).
 
+Supervision (server/supervisor.py, docs/safety.md "Loop supervision"): `restart()` replaces
+a dead loop process, taking the spare that `launch_spare()` keeps warming at SCHED_IDLE when
+there is one; what the dead process sent is still returned by `poll()`, its run ended
+"failed" with the signal or exit code. The e-stop counter and `_running` are the worker's,
+shared with every process it starts.
+
 E-stop: `estop()` bumps a counter in shared memory; the loop compares it with the value
 `start_run` saw, once per tick, right before stepping: that tick is computed with the
 actuator at zero (``Simulator.estop()``), then the run ends "estopped". No queue, no lock
@@ -563,13 +569,11 @@ def _set_idle_priority(pid: int | None, on: bool) -> None:
 
 
 def _discard(spare: _Spare) -> None:
-    """End a spare process (quit, else kill) and close its pipes."""
-    with contextlib.suppress(OSError):
-        spare.cmd.send(("quit",))
-    spare.process.join(2.0)
-    if spare.process.is_alive():
-        spare.process.kill()
-        spare.process.join()
+    """End a spare process and close its pipes. It is killed: it never drove a run, holds
+    nothing but its pipes, and may still be warming up at SCHED_IDLE (a polite "quit" could
+    wait for CPU time that never comes)."""
+    spare.process.kill()
+    spare.process.join()
     spare.process.close()
     for conn in (spare.cmd, spare.data.conn, spare.replies.conn):
         conn.close()
