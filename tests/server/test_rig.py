@@ -11,6 +11,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.settings import Settings
+from sim.presets import preset
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +68,41 @@ def test_the_settings_refuse_a_cap_or_stall_limit_out_of_range(tmp_path: Path) -
         Settings(data=tmp_path, max_run_samples=0)
     with pytest.raises(ValueError, match="storage_stall_s"):
         Settings(data=tmp_path, storage_stall_s=0.0)
+
+
+def test_a_store_that_fills_trips_the_run_and_refuses_runs_until_it_has_room(
+        tmp_path: Path) -> None:
+    """The storage trip without root: the database's own size cap (Store.limit_size, i.e.
+    SQLite's max_page_count) fills during a realtime run."""
+    settings = Settings(data=tmp_path / "data", loop_spare=False)
+    with TestClient(create_app(settings)) as client:
+        rig = client.app.state.rig  # type: ignore[attr-defined]
+        rig.store.limit_size(rig.store.size_bytes() + 300_000)  # about 1.5 s of samples
+        long = dict(preset("position-sine-1hz"), name="fills", duration_s=60.0)
+        run_id = client.post("/api/runs", json={"scenario": long}).json()["id"]
+        deadline = time.monotonic() + 60
+        while (run := client.get(f"/api/runs/{run_id}").json())["status"] in (
+                "queued", "running"):
+            assert time.monotonic() < deadline, "the run never ended"
+            time.sleep(0.05)
+        reason = (f"storage: database or disk is full (OperationalError while storing "
+                  f"samples of run {run_id})")
+        assert (run["status"], run["error"]) == ("failed", f"{reason}; the run was stopped")
+        health = client.get("/api/health").json()
+        assert health["status"] == "degraded"
+        assert [(p["part"], p["reason"]) for p in health["problems"]] == [("storage", reason)]
+        refused = client.post("/api/runs", json={"scenario": {"duration_s": 0.5},
+                                                 "pace": "fast"})
+        assert refused.status_code == 503
+        assert refused.json()["detail"].startswith(reason)
+        rig.store.limit_size(1 << 30)  # room again
+        deadline = time.monotonic() + 30
+        while client.get("/api/health").json()["status"] != "ok":
+            assert time.monotonic() < deadline, "the store never recovered"
+            time.sleep(0.05)
+        stored = client.get(f"/api/runs/{run_id}").json()
+        assert [e["kind"] for e in stored["events"]] == ["trip", "estop", "failed"]
+        estop = stored["events"][1]
+        assert 0 < stored["n_samples"] <= estop["index"]
+        after = client.post("/api/runs", json={"scenario": {"duration_s": 0.5}, "pace": "fast"})
+        assert after.status_code == 201, after.text
