@@ -12,8 +12,8 @@ asks the recorder whether the storage failed (`Recorder.check`, which also latch
 stalled past `storage_stall_s`). A failure during a run presses the e-stop (the loop zeroes
 the actuator at its next tick and ends the run), sends a "trip" event naming the storage
 reason, and the run's RunEnded becomes "failed" (metrics null) with the error "<reason>; the
-run was stopped". The recorder's own `on_failure` presses the e-stop too, from the writer thread, so
-the press does not wait for the pump's next pass.
+run was stopped". The recorder's own `on_failure` presses the e-stop too, from the writer
+thread, so that the press does not wait for the pump's next pass.
 """
 
 from __future__ import annotations

@@ -31,6 +31,11 @@ its own short transaction: committed samples never change, so the prefix is cons
 while the writer appends, and no long read transaction holds back WAL checkpoints while a
 slow client downloads.
 
+Storage failure. A write raises sqlite3.Error (e.g. "database or disk is full") or OSError
+when the storage fails; `probe(n)` tells whether there is room again and `limit_size` caps
+the database (SQLite's own limit, which fails as a full disk does): server/recorder.py uses
+them for the storage trip (docs/safety.md §Storage failure).
+
 JSON fields are strict JSON: numpy values become Python ones and non-finite floats null.
 """
 
@@ -137,12 +142,7 @@ class Store:
     recovered: int
     """How many runs opening this store marked "interrupted"."""
 
-    def __init__(self, folder: str | os.PathLike[str], *, max_bytes: int | None = None) -> None:
-        """Open (or create) the store of ``folder``. ``max_bytes``: a cap on the database
-        file (SQLite's max_page_count on the writing connection); a write beyond it fails
-        as on a full disk ("database or disk is full"). None: no cap but the disk's."""
-        if max_bytes is not None and (not _is_integer(max_bytes) or max_bytes < 1):
-            raise ValueError(f"max_bytes must be an integer >= 1 or None, got {max_bytes!r}")
+    def __init__(self, folder: str | os.PathLike[str]) -> None:
         self.folder = Path(folder)
         self.path = self.folder / DATABASE
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -159,8 +159,6 @@ class Store:
                 raise RuntimeError(f"{self.path}: SQLite cannot use WAL here (got {mode!r})")
             self._create_schema()
             self.recovered = self._recover()
-            if max_bytes is not None:
-                self.limit_size(max_bytes)
         except BaseException:
             self.close()
             raise
@@ -242,8 +240,9 @@ class Store:
             return pages * int(db.execute("PRAGMA page_size").fetchone()[0])
 
     def limit_size(self, max_bytes: int) -> None:
-        """Cap the database file at about ``max_bytes`` from now on (whole pages, and never
-        below its current size); writes beyond fail with "database or disk is full"."""
+        """Cap the database at about ``max_bytes`` from now on (SQLite's max_page_count on
+        the writing connection: whole pages, never below its current size); a write beyond
+        fails as on a full disk, "database or disk is full"."""
         with self._write_lock:
             db = self._writer
             if db is None:

@@ -1,5 +1,5 @@
 """server/recorder.py: the stall watch on a fake clock, and the writer thread against a real
-Store on a real folder, made full with SQLite's own size cap (Store(max_bytes=…), i.e.
+Store on a real folder, made full with SQLite's own size cap (Store.limit_size, i.e.
 PRAGMA max_page_count) and stalled with a real lock held by another connection."""
 
 from __future__ import annotations

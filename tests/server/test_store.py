@@ -23,6 +23,7 @@ from server.cli import main
 from server.store import (
     DATABASE,
     INTERRUPTED,
+    PROBE_FILE,
     STATUSES,
     Store,
     StoreBusyError,
@@ -487,3 +488,21 @@ def test_open_marks_running_and_queued_runs_interrupted(tmp_path: Path) -> None:
         assert store.get_run(done)["error"] == "force limit"  # type: ignore[index]
         assert store.get_run(running)["error"] == INTERRUPTED  # type: ignore[index]
         assert np.array_equal(store.read_samples(running), pattern(0, 500))
+
+
+def test_probe_needs_room_and_leaves_nothing(store: Store) -> None:
+    run_id = new_run(store)
+    before = store.list_runs()
+    store.probe(200_000)
+    assert sorted(p.name for p in store.folder.iterdir() if p.name == PROBE_FILE) == []
+    store.limit_size(store.size_bytes() + 16_384)  # room for 4 pages
+    with pytest.raises(sqlite3.OperationalError, match="database or disk is full"):
+        store.probe(200_000)
+    with pytest.raises(sqlite3.OperationalError, match="database or disk is full"):
+        store.append_samples(run_id, 0, pattern(0, 2000))
+    store.limit_size(1 << 30)
+    store.probe(200_000)
+    assert store.list_runs() == before  # the probe's rows were rolled back
+    assert store.sample_count(run_id) == 0
+    store.append_samples(run_id, 0, pattern(0, 2000))  # the refused write left no trace
+    np.testing.assert_array_equal(store.read_samples(run_id), pattern(0, 2000))
