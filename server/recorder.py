@@ -11,8 +11,9 @@ the samples queued before it, so the store sees every write in the order it was 
 
 Storage failure (docs/safety.md §Storage failure). A write that raises (SQLite's "database or
 disk is full", "disk I/O error", an OSError) or that has not returned after `stall_s`
-(`StallWatch`, checked by the pump every few ms with `check(now)`) latches a
-`StorageFailure`; `on_failure` is called once per latch (the pump: e-stop, trip the run).
+(`StallWatch`, checked by the pump every 20 ms with `check(now)`) latches a
+`StorageFailure`; `on_failure` is called once per latch (the rig presses the e-stop; the
+pump trips the run at its next pass).
 While latched:
 - the write that failed and every write but samples after it are kept in order ("owed");
   samples are dropped and counted (`dropped`): a run's rows after a missing block would
@@ -380,16 +381,22 @@ class Recorder(threading.Thread):
             start = end
             n = sum(len(s.rows) for s in block)
             if run_id in self._broken or self._owed or self.failure is not None:
-                self._broken.add(run_id)  # once one block is missing, the rest would not fit
-                self.dropped[run_id] += n
+                self._drop(run_id, block[0].first_index, n)
                 continue
             rows = np.concatenate([s.rows for s in block]) if len(block) > 1 else block[0].rows
             write = functools.partial(self.store.append_samples, run_id, block[0].first_index,
                                       rows)
             ok, _, _ = self._guarded(f"storing samples of run {run_id}", write)
             if not ok:
-                self._broken.add(run_id)
-                self.dropped[run_id] += n
+                self._drop(run_id, block[0].first_index, n)
+
+    def _drop(self, run_id: int, first_index: int, n: int) -> None:
+        """Samples not stored; the run's later ones neither (they would leave a gap)."""
+        if run_id not in self._broken:
+            self._broken.add(run_id)
+            log.error("storage: the samples of run %d from index %d on are not stored",
+                      run_id, first_index)
+        self.dropped[run_id] += n
 
     def _recover(self) -> None:
         """Probe; if the store has room again, write the owed writes in order and clear the
