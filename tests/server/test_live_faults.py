@@ -208,8 +208,13 @@ def test_a_killed_loop_process_fails_its_run_and_the_next_run_works(tmp_path: Pa
         assert server.post("/api/estop").status_code == 200  # while no loop runs: harmless
         degraded = wait_health(server, "degraded", timeout_s=10)
         assert degraded["problems"][0]["part"] == "loop"
-        assert degraded["problems"][0]["reason"].startswith(
-            "the loop process died (killed by signal SIGKILL) at ")
+        # down, before the supervisor noticed (its 0.1 s check): "the loop process is not
+        # running (killed by signal SIGKILL)", then "the loop process died (killed by …) at
+        # …; restarting"; replaced (at once from a ready spare): "…; replaced by pid N"
+        (problem,) = degraded["problems"]
+        assert "(killed by signal SIGKILL)" in problem["reason"]
+        assert problem["down"] is not problem["reason"].endswith(
+            f"; replaced by pid {degraded['loop_pid']}")
         run = wait_status(server, run_id, {"failed"}, timeout_s=10)
         assert run["error"] == "the loop process died during the run (killed by signal SIGKILL)"
         short = {"scenario": {"name": "after", "duration_s": 1.0}}
