@@ -290,13 +290,17 @@ class Recorder(threading.Thread):
                 items = list(self._queue)
                 self._queue.clear()
                 stopping = self._stopping
-            for item in items:
-                self._handle(item)
-            now = time.monotonic()
-            if self._samples and (stopping or now - self._last_commit >= self.commit_interval_s):
-                self._write_samples()
-            if self.failure is not None and now >= self._next_retry and not stopping:
-                self._recover()
+            try:
+                for item in items:
+                    self._handle(item)
+                now = time.monotonic()
+                if self._samples and (stopping or
+                                      now - self._last_commit >= self.commit_interval_s):
+                    self._write_samples()
+                if self.failure is not None and now >= self._next_retry and not stopping:
+                    self._recover()
+            except Exception:  # a bug here must not stop the recording: log, go on
+                log.exception("recorder: a write could not be handled")
             if stopping:
                 with self._lock:
                     if not self._queue:
@@ -344,8 +348,8 @@ class Recorder(threading.Thread):
         return True
 
     def _guarded(self, what: str, fn: Callable[[], Any]) -> tuple[bool, Any, str | None]:
-        """(False, None, reason) when the storage failed; a caller's mistake (ValueError) is
-        logged, and counts as done: retrying it would fail forever."""
+        """(False, None, reason) when the storage failed; a caller's mistake (ValueError, an
+        unknown run) is logged, and counts as done: retrying it would fail forever."""
         with self._lock:
             self._watch.begin(time.monotonic())
         try:
@@ -354,7 +358,7 @@ class Recorder(threading.Thread):
             reason = f"storage: {exc} ({type(exc).__name__} while {what})"
             self._latch(reason)
             return False, None, reason
-        except ValueError as exc:
+        except (ValueError, LookupError) as exc:  # a bad write, an unknown run
             log.error("recorder: %s refused: %s", what, exc)
             return True, None, f"{what}: {exc}"
         finally:

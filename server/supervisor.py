@@ -149,22 +149,29 @@ class Supervisor(threading.Thread):
         while not self._stopping.wait(self.interval_s):
             if self.worker.closed:
                 return
-            now = time.monotonic()
-            if self.worker.alive:
-                if self.spare and not self.worker.has_spare:
-                    self._keep_a_spare(now)
-                continue
-            if self.backoff.due_at is None:  # just found dead
-                why = self.worker.exit_reason or "it is not running"
-                due = self.backoff.died(now)
-                text = f"the loop process died ({why}) at {_now()}"
-                with self._lock:
-                    self._death = (text, now)
-                self._set_problem(f"{text}; restarting")
-                log.warning("the loop process died (%s); restart in %.1f s (death %d in a row)",
-                            why, due - now, self.backoff.deaths_in_a_row)
-            if self.backoff.due(now) and not self._stopping.is_set():
-                self._restart()
+            try:
+                self._watch(time.monotonic())
+            except Exception:  # e.g. no memory to start a process: log, keep watching
+                log.exception("supervisor: the loop process could not be looked after")
+
+    def _watch(self, now: float) -> None:
+        """One check: keep a spare while the process is up; else note the death and restart
+        when the backoff says so."""
+        if self.worker.alive:
+            if self.spare and not self.worker.has_spare:
+                self._keep_a_spare(now)
+            return
+        if self.backoff.due_at is None:  # just found dead
+            why = self.worker.exit_reason or "it is not running"
+            due = self.backoff.died(now)
+            text = f"the loop process died ({why}) at {_now()}"
+            with self._lock:
+                self._death = (text, now)
+            self._set_problem(f"{text}; restarting")
+            log.warning("the loop process died (%s); restart in %.1f s (death %d in a row)",
+                        why, due - now, self.backoff.deaths_in_a_row)
+        if self.backoff.due(now) and not self._stopping.is_set():
+            self._restart()
 
     def _restart(self) -> None:
         try:

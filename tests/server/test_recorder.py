@@ -103,7 +103,8 @@ def test_writes_arrive_in_order_and_samples_in_blocks(store: Store) -> None:
     recorder = recorder_on(store, failures)
     try:
         run_id = new_run(recorder)
-        recorder.mark_running(run_id)
+        recorder.finish(run_id + 1, "failed", None, "no such run")  # a writer's bug: logged,
+        recorder.mark_running(run_id)  # and the recording goes on
         for first in range(0, 1000, 25):
             recorder.append(run_id, first, rows(first, 25))
         recorder.add_event(run_id, {"index": 999, "t": 0.999, "kind": "finished"})
