@@ -31,6 +31,11 @@ its own short transaction: committed samples never change, so the prefix is cons
 while the writer appends, and no long read transaction holds back WAL checkpoints while a
 slow client downloads.
 
+Storage failure. A write raises sqlite3.Error (e.g. "database or disk is full") or OSError
+when the storage fails; `probe(n)` tells whether there is room again and `limit_size` caps
+the database (SQLite's own limit, which fails as a full disk does): server/recorder.py uses
+them for the storage trip (docs/safety.md §Storage failure).
+
 JSON fields are strict JSON: numpy values become Python ones and non-finite floats null.
 """
 
@@ -55,6 +60,8 @@ from server import tracecsv
 
 DATABASE = "runs.sqlite"
 LOCK_FILE = "runs.sqlite.lock"
+PROBE_FILE = "probe.tmp"
+"""Written and removed by Store.probe."""
 SCHEMA_VERSION = 1
 """PRAGMA user_version of the database this module writes; a newer one is refused."""
 STATUSES = ("queued", "running", "finished", "stopped", "estopped", "failed", "interrupted")
@@ -225,6 +232,54 @@ class Store:
                 (INTERRUPTED,),
             )
             return cursor.rowcount
+
+    def size_bytes(self) -> int:
+        """The database's size now (pages × page size, the WAL's pages included)."""
+        with self._read() as db:
+            pages = int(db.execute("PRAGMA page_count").fetchone()[0])
+            return pages * int(db.execute("PRAGMA page_size").fetchone()[0])
+
+    def limit_size(self, max_bytes: int) -> None:
+        """Cap the database at about ``max_bytes`` from now on (SQLite's max_page_count on
+        the writing connection: whole pages, never below its current size); a write beyond
+        fails as on a full disk, "database or disk is full"."""
+        with self._write_lock:
+            db = self._writer
+            if db is None:
+                raise RuntimeError("the store is closed")
+            page = int(db.execute("PRAGMA page_size").fetchone()[0])
+            db.execute(f"PRAGMA max_page_count = {max(1, int(max_bytes) // page)}")
+
+    def probe(self, n_bytes: int) -> None:
+        """Raise (sqlite3.Error or OSError) unless the store has room for ``n_bytes`` more
+        now, both in the folder's file system (a file of that size is written, synced and
+        removed) and in the database (a row of that size is inserted and rolled back).
+        Writes nothing that stays."""
+        if not _is_integer(n_bytes) or n_bytes < 0:
+            raise ValueError(f"n_bytes must be an integer >= 0, got {n_bytes!r}")
+        path = self.folder / PROBE_FILE
+        try:
+            with open(path, "wb") as f:
+                f.write(bytes(n_bytes))
+                f.flush()
+                os.fsync(f.fileno())
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        with self._write_lock:
+            db = self._writer
+            if db is None:
+                raise RuntimeError("the store is closed")
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                db.execute(
+                    "INSERT INTO runs (name, status, created_at, scenario, parameters, columns, "
+                    "rate_hz, pace) VALUES ('probe', 'queued', '', ?, '{}', '[]', 1, 'fast')",
+                    ("x" * n_bytes,),
+                )
+            finally:
+                if db.in_transaction:
+                    db.execute("ROLLBACK")
 
     def close(self) -> None:
         """Close every connection and release the folder; further calls raise RuntimeError.

@@ -46,6 +46,12 @@ Replies to requests (start, gains) use a second pipe of the same kind, so `poll(
 request never read each other's messages. Messages are read with `poll()`; the fd transport
 needs POSIX (Linux, macOS).
 
+Supervision (server/supervisor.py, docs/safety.md "Loop supervision"): `restart()` replaces
+a dead loop process, taking the spare that `launch_spare()` keeps warming at SCHED_IDLE when
+there is one; what the dead process sent is still returned by `poll()`, its run ended
+"failed" with the signal or exit code. The e-stop counter and `_running` are the worker's,
+shared with every process it starts.
+
 E-stop: `estop()` bumps a counter in shared memory; the loop compares it with the value
 `start_run` saw, once per tick, right before stepping: that tick is computed with the
 actuator at zero (``Simulator.estop()``), then the run ends "estopped". No queue, no lock
@@ -122,6 +128,7 @@ PARENT_CHECK_S = 0.1
 START_LEAD_S = 1e-3
 """Tick 0 is due this long after the run is built, so sending RunStarted never makes it late."""
 REPLY_GRACE_S = 0.2
+DRAIN_S = 2.0
 FLAT_ROAD = {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}
 
 _SEQ, _PRESS_T, _ACK_SEQ, _ACK_LATENCY_MS = 0, 1, 2, 3
@@ -244,6 +251,9 @@ class LoopWorker:
         self._closed = False
         self._request_id = 0
         self._open_run: int | None = None  # RunStarted seen by poll(), RunEnded not yet
+        self._carry: list[Message] = []  # a replaced process's last messages, for poll()
+        self._spare: _Spare | None = None  # a warm process for restart (launch_spare)
+        self._spare_lock = threading.Lock()  # self._spare and its replies; held briefly
         self._send_lock = threading.Lock()
         self._request_lock = threading.Lock()
         self._poll_lock = threading.Lock()
@@ -264,9 +274,93 @@ class LoopWorker:
             if self._closed:
                 raise WorkerGone("this worker is closed")
             if self._process is None:
-                self._spawn(timeout_s)
+                try:
+                    self._spawn(timeout_s)
+                except WorkerError:
+                    self.close()
+                    raise
 
-    def _spawn(self, timeout_s: float) -> None:
+    def restart(self, timeout_s: float = 120.0) -> None:
+        """Replace the loop process (killed first if it still runs) by the spare process
+        (`launch_spare`) or a new one, and wait until it is ready. What the old process sent
+        is still returned by the next `poll()`, and a run it was driving ends there "failed"
+        with its exit code or signal. The e-stop counter is kept: a run on the new process
+        compares against its value at the run's start. WorkerGone if the worker is closed or
+        the new process does not come up (then no process runs; call restart again)."""
+        with self._life_lock:
+            if self._closed:
+                raise WorkerGone("this worker is closed")
+            old = self._process
+            if old is not None:
+                if old.is_alive():
+                    old.kill()
+                old.join()
+                with self._poll_lock:  # what it sent, and the end of its run, for poll()
+                    self._carry += self._take(0.0, draining=True)
+                self._process = None
+                old.close()
+            self._close_pipes()
+            self._running.value = -1
+            spare = self._take_spare()
+            if spare is not None and (spare.failed or not spare.process.is_alive()):
+                _discard(spare)
+                spare = None
+            self._spawn(timeout_s, spare)
+
+    def launch_spare(self) -> None:
+        """Start a spare loop process in the background, if none is there or it died; it
+        warms up (imports, compiled code) while the current one runs, and `restart` takes it
+        instead of spawning a new one: a replacement in well under a second instead of the
+        seconds a spawn takes. Returns at once."""
+        with self._life_lock:
+            if self._closed or self._process is None:
+                return
+            if self.has_spare:
+                return
+            dead = self._take_spare()
+            if dead is not None:
+                _discard(dead)
+            spare = self._launch()
+            # it warms up only on CPU time nobody else wants: never at the live rig's cost
+            _set_idle_priority(spare.process.pid, True)
+            with self._spare_lock:
+                self._spare = spare
+
+    def _take_spare(self) -> _Spare | None:
+        """The spare, no longer the worker's: nobody else reads its pipes from now on."""
+        with self._spare_lock:
+            spare, self._spare = self._spare, None
+        return spare
+
+    @property
+    def has_spare(self) -> bool:
+        """Whether a spare process is there (ready or still warming up)."""
+        with self._spare_lock:
+            spare = self._spare
+            return spare is not None and not spare.failed and spare.process.is_alive()
+
+    @property
+    def spare_pid(self) -> int | None:
+        with self._spare_lock:
+            spare = self._spare
+            return None if spare is None else spare.process.pid
+
+    @property
+    def spare_ready(self) -> bool:
+        """Whether a spare process is there and ready: a restart now takes no time. Never
+        waits (it may be asked on the event loop), never kills anything."""
+        with self._spare_lock:
+            spare = self._spare
+            if spare is None or not spare.process.is_alive():
+                return False
+            if not spare.ready:
+                for request_id, status, _ in spare.replies.read(0.0):
+                    if request_id == 0:
+                        spare.ready = status == "ok"
+                        spare.failed = status != "ok"  # launch_spare replaces it
+            return spare.ready
+
+    def _launch(self) -> _Spare:
         cmd_read, cmd_write = self._ctx.Pipe(duplex=False)
         data_read, data_write = self._ctx.Pipe(duplex=False)
         reply_read, reply_write = self._ctx.Pipe(duplex=False)
@@ -279,15 +373,27 @@ class LoopWorker:
         process.start()
         for end in (cmd_read, data_write, reply_write):
             end.close()
-        self._process, self._cmd = process, cmd_write
-        self._data, self._replies = Inbox(data_read), Inbox(reply_read)
+        return _Spare(process, cmd_write, Inbox(data_read), Inbox(reply_read))
+
+    def _spawn(self, timeout_s: float, spare: _Spare | None = None) -> None:
+        """Make `spare` (or a new process) the loop process and wait until it is ready."""
+        spare = spare if spare is not None else self._launch()
+        process = spare.process
+        _set_idle_priority(process.pid, False)  # a spare (if it is one) now runs as any
+        self._process, self._cmd = process, spare.cmd
+        self._data, self._replies = spare.data, spare.replies
         try:
-            self._await_reply(0, time.perf_counter() + timeout_s)
-        except WorkerBusy:
-            self.close()
-            raise WorkerGone(f"the loop process was not ready within {timeout_s:g} s") from None
-        except WorkerError:
-            self.close()
+            if not spare.ready:
+                self._await_reply(0, time.perf_counter() + timeout_s)
+        except WorkerError as exc:
+            process.kill()
+            process.join()
+            self._process = None
+            process.close()
+            self._close_pipes()
+            if isinstance(exc, WorkerBusy):
+                raise WorkerGone(f"the loop process was not ready within {timeout_s:g} s") \
+                    from None
             raise
 
     @property
@@ -298,6 +404,24 @@ class LoopWorker:
     @property
     def alive(self) -> bool:
         return self._process is not None and not self._closed and self._process.is_alive()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def exit_reason(self) -> str | None:
+        """How the loop process ended ("killed by signal SIGKILL", "exit code 1"); None while
+        it runs or before it started."""
+        process = self._process
+        if process is None or self._closed:
+            return None
+        with contextlib.suppress(ValueError):  # closed meanwhile by restart
+            code = process.exitcode
+            if code is None:
+                return None
+            return _describe_exit(code)
+        return None
 
     @property
     def running_run_id(self) -> int | None:
@@ -346,23 +470,37 @@ class LoopWorker:
         """The loop's messages since the last call, in order, waiting up to timeout_s for the
         first. If the loop process died during a run, that run ends "failed" here."""
         with self._poll_lock:
-            if self._data is None:
-                return []
-            messages: list[Message] = self._data.read(timeout_s)
-            for m in messages:
-                if isinstance(m, RunStarted):
-                    self._open_run = m.run_id
-                elif isinstance(m, RunEnded) and m.run_id == self._open_run:
-                    self._open_run = None
-            if self._data.eof and self._open_run is not None:
-                if self._process is not None:
-                    self._process.join(min(timeout_s, 0.1))  # its exit code, if it comes now
-                code = self._process.exitcode if self._process is not None else None
-                why = "the loop process ended during the run" + (
-                    f" (exit code {code})" if code is not None else "")
-                messages.append(RunEnded(self._open_run, "failed", None, why, None))
+            carried, self._carry = self._carry, []
+            if carried:
+                return carried
+            return self._take(timeout_s)
+
+    def _take(self, timeout_s: float, *, draining: bool = False) -> list[Message]:
+        """poll()'s work, with the poll lock held; `draining`: the process is dead, read
+        everything it sent."""
+        if self._data is None:
+            return []
+        messages: list[Message] = []
+        give_up = time.perf_counter() + DRAIN_S
+        while True:
+            messages += self._data.read(timeout_s)
+            if not draining or self._data.eof or time.perf_counter() > give_up:
+                break
+        for m in messages:
+            if isinstance(m, RunStarted):
+                self._open_run = m.run_id
+            elif isinstance(m, RunEnded) and m.run_id == self._open_run:
                 self._open_run = None
-            return messages
+        if self._data.eof and self._open_run is not None:
+            code = None
+            if self._process is not None:
+                self._process.join(1.0)  # its exit code: it is dead, this is quick
+                code = self._process.exitcode
+            why = "the loop process died during the run" + (
+                f" ({_describe_exit(code)})" if code is not None else "")
+            messages.append(RunEnded(self._open_run, "failed", None, why, None))
+            self._open_run = None
+        return messages
 
     def close(self) -> None:
         """Stop a run if any (it ends "stopped"), end the process and join it. Idempotent."""
@@ -370,6 +508,9 @@ class LoopWorker:
             if self._closed:
                 return
             self._closed = True
+            spare = self._take_spare()
+            if spare is not None:
+                _discard(spare)
             process = self._process
             if process is not None:
                 with contextlib.suppress(WorkerGone):
@@ -422,6 +563,55 @@ class LoopWorker:
                 raise WorkerGone("the loop process is gone")
             if remaining <= 0:
                 raise WorkerBusy("the loop did not answer in time; nothing was changed")
+
+
+@dataclass(eq=False)
+class _Spare:
+    """A loop process and the web side's ends of its pipes."""
+
+    process: SpawnProcess
+    cmd: Connection
+    data: Inbox
+    replies: Inbox
+    ready: bool = False  # its "ready" reply was read
+    failed: bool = False  # its reply said it could not start
+
+
+def _set_idle_priority(pid: int | None, on: bool) -> None:
+    """SCHED_IDLE (on) or the normal policy (off) for every thread of process `pid`, where
+    Linux permits it (an unprivileged process may go back from SCHED_IDLE to SCHED_OTHER at
+    nice 0 since Linux 2.6.39); elsewhere nothing."""
+    if pid is None or not hasattr(os, "SCHED_IDLE"):
+        return
+    policy = os.SCHED_IDLE if on else os.SCHED_OTHER
+    try:
+        threads = [int(tid) for tid in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        threads = [pid]
+    for tid in threads:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, policy, os.sched_param(0))
+
+
+def _discard(spare: _Spare) -> None:
+    """End a spare process and close its pipes. It is killed: it never drove a run, holds
+    nothing but its pipes, and may still be warming up at SCHED_IDLE (a polite "quit" could
+    wait for CPU time that never comes)."""
+    spare.process.kill()
+    spare.process.join()
+    spare.process.close()
+    for conn in (spare.cmd, spare.data.conn, spare.replies.conn):
+        conn.close()
+
+
+def _describe_exit(code: int) -> str:
+    """A process's exit code as words: "exit code 1", "killed by signal SIGKILL"."""
+    if code >= 0:
+        return f"exit code {code}"
+    try:
+        return f"killed by signal {signal.Signals(-code).name}"
+    except ValueError:
+        return f"killed by signal {-code}"
 
 
 def _link_summary(run: NetworkRun) -> dict[str, Any]:
