@@ -44,7 +44,7 @@ def page(browser: Any) -> Iterator[Any]:
 def rig_server(tmp_path: Path, *options: str) -> tuple[Agent, Iterator[Server]]:
     agent = Agent(*options)
     agent.start()
-    return agent, serving(tmp_path / "data", rig=agent.url)
+    return agent, serving(tmp_path / "data", rig=agent.url, rig_key=agent.key_file)
 
 
 def test_the_top_bar_shows_the_link_against_its_limits(
