@@ -98,21 +98,24 @@ BUMP_WINDOW = (0.45, 0.75)
 """The bump (0.5-0.515 s) and the strong part of the response after it [s]."""
 
 
+TRIES = 4
+
+
 def undisturbed_bump(server: Server, scenario: dict[str, Any], reference: np.ndarray
                      ) -> tuple[float, dict[str, np.ndarray], dict[str, Any]]:
-    """(max |zsusp − reference| / peak, trace, run) of the first of up to three runs whose
-    bump the machine left alone; every run must record every tick.
+    """(max |zsusp − reference| / peak, trace, run) of the first of up to TRIES runs within 5 %
+    of peak; every run must record every tick.
 
     Disturbed: a tick without a fresh sample during the bump. On this shared VM an answer
     is sometimes a few ms late (round trip max 1-9 ms); one stale tick while the wheel hits
     the bump moved zsusp by up to 10 % of peak (measured, about 1 run in 8). Such a run is
-    real behaviour of a late rig, not an error of the loop, so it is run again; all three
-    disturbed fails.
+    real behaviour of a late rig, not an error of the loop: a disturbed run beyond 5 % is
+    run again, an undisturbed one beyond 5 % fails at once, and so do TRIES disturbed ones.
     """
     ticks = round(scenario["duration_s"] * 1000) + 1
     peak = float(np.max(np.abs(reference)))
     seen = []
-    for _ in range(3):
+    for _ in range(TRIES):
         run = wait_end(server, start(server, scenario))
         assert run["status"] == "finished", run
         got = trace(server, run["id"])
@@ -126,11 +129,11 @@ def undisturbed_bump(server: Server, scenario: dict[str, Any], reference: np.nda
         in_bump = (got["t"] >= BUMP_WINDOW[0]) & (got["t"] < BUMP_WINDOW[1])
         disturbed = int(got["stale"][in_bump].sum())
         seen.append(f"{error:.1%} of peak, {disturbed} stale ticks in the bump")
-        if not disturbed:
-            assert error < 0.05, f"zsusp differs by {seen[-1]} (runs: {seen})"
+        if error < 0.05:  # within the bound, disturbed or not
             return error, got, run
+        assert disturbed, f"zsusp differs by {seen[-1]} (runs: {seen})"
         time.sleep(3.0)  # the rig comes to rest before the next run
-    raise AssertionError(f"the machine disturbed all three runs: {seen}")
+    raise AssertionError(f"the machine disturbed all {TRIES} runs: {seen}")
 
 
 def test_a_bump_through_the_network_rig_matches_the_in_process_test(
