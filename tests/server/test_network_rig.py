@@ -7,7 +7,6 @@ thesis's bump with LQR through the voice coil, on the estimated state.
 
 from __future__ import annotations
 
-import io
 import re
 import socket
 import time
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 from live_agent import Agent
 from live_server import Server
+from rig_runs import link_event, start, trace, wait_end
 
 from sim.presets import preset
 from sim.rigloop import RIG_COLUMNS
@@ -55,20 +55,8 @@ def server(tmp_path: Path, agent: Agent) -> Iterator[Server]:
         s.stop()
 
 
-def start(server: Server, scenario: dict[str, Any]) -> int:
-    r = server.post("/api/runs", json={"scenario": scenario})
-    assert r.status_code == 201, r.text
-    return int(r.json()["id"])
 
 
-def wait_end(server: Server, run_id: int, timeout_s: float = 30.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run: dict[str, Any] = server.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("queued", "running"):
-            return run
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} did not end within {timeout_s} s")
 
 
 def wait_samples(server: Server, run_id: int, n: int, timeout_s: float = 20.0) -> None:
@@ -82,16 +70,8 @@ def wait_samples(server: Server, run_id: int, n: int, timeout_s: float = 20.0) -
     raise AssertionError(f"run {run_id} did not reach {n} samples")
 
 
-def trace(server: Server, run_id: int) -> dict[str, np.ndarray]:
-    text = server.get(f"/api/runs/{run_id}/csv").text
-    header = text.split("\n", 1)[0].split(",")
-    data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
-    return {name: data[:, i] for i, name in enumerate(header)}
 
 
-def link_event(run: dict[str, Any]) -> dict[str, Any]:
-    (event,) = [e for e in run["events"] if e["kind"] == "link"]
-    return event
 
 
 BUMP_WINDOW = (0.45, 0.75)

@@ -12,7 +12,6 @@ controller (duty 0) keeps the true current at 0.
 from __future__ import annotations
 
 import contextlib
-import io
 import secrets
 import select
 import socket
@@ -27,6 +26,7 @@ import numpy as np
 import pytest
 from live_agent import Agent, Client
 from live_server import Server
+from rig_runs import link_event, start, trace, wait_end
 
 from server import rigkey
 from server.rigprotocol import Command, HelloRequest, Sample, encode
@@ -181,32 +181,12 @@ def replay(port: int, recording: list[bytes], period_s: float = 0.001) -> None:
             time.sleep(period_s)
 
 
-def start(server: Server, scenario: dict[str, Any]) -> int:
-    r = server.post("/api/runs", json={"scenario": scenario})
-    assert r.status_code == 201, r.text
-    return int(r.json()["id"])
 
 
-def wait_end(server: Server, run_id: int, timeout_s: float = 60.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run: dict[str, Any] = server.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("queued", "running"):
-            return run
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} did not end within {timeout_s} s")
 
 
-def trace(server: Server, run_id: int) -> dict[str, np.ndarray]:
-    text = server.get(f"/api/runs/{run_id}/csv").text
-    header = text.split("\n", 1)[0].split(",")
-    data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
-    return {name: data[:, i] for i, name in enumerate(header)}
 
 
-def link_event(run: dict[str, Any]) -> dict[str, Any]:
-    (event,) = [e for e in run["events"] if e["kind"] == "link"]
-    return event
 
 
 def assert_still(run: dict[str, Any], got: dict[str, np.ndarray]) -> None:
