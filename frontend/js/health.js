@@ -67,7 +67,8 @@ export class Health {
     this.node.textContent = parts.join(" · ");
     const tripped = Boolean(link?.trip);
     const warn = (loop?.overruns ?? 0) > 0 || dropped > 0 || this.lost > 0
-      || (link ? link.stale_ticks > 0 || link.garbage > 0 : false);
+      || (link ? link.stale_ticks > 0 || link.garbage > 0 || link.unauthenticated > 0
+        || link.wrong_session > 0 : false);
     this.node.classList.toggle("bad", tripped);
     this.node.classList.toggle("warn", warn && !tripped);
     const detail = loop ? [
@@ -76,7 +77,8 @@ export class Health {
       `real-time priority: ${loop.realtime_priority ?? "–"}`,
       ...(link ? [
         `network rig: ${link.commands_sent} commands, ${link.samples_received} samples, ${link.lost} never answered`,
-        `  ${link.stale_ticks} ticks without a fresh sample, ${link.samples_old} late or duplicated, ${link.garbage} garbage`,
+        `  ${link.stale_ticks} ticks without a fresh sample, ${link.samples_old} late, duplicated or replayed, ${link.garbage} garbage`,
+        `  refused: ${link.unauthenticated} with another key or altered, ${link.wrong_session} of another session`,
         `  round trip p50 ${ms(link.rtt_p50_ms)}, p99 ${ms(link.rtt_p99_ms)}, max ${ms(link.rtt_max_ms)}`,
         `  last ${link.window_s} s: round trip p50 ${ms(link.window_rtt_p50_ms)}, p99 ${ms(link.window_rtt_p99_ms)}, max ${ms(link.window_rtt_max_ms)}; loss ${pct(link.window_loss)} (${link.window_lost} of ${link.window_commands} commands)`,
         `  delay ${link.delay_ticks} periods (start probe ${ms(link.start_rtt_ms)}); the gains are stable up to ${link.delay_margin_ticks} periods`,
