@@ -4,9 +4,10 @@ One file of 64 hex digits (32 random bytes) and a newline, readable by its owner
 (mode 0600). Its default place is ``$XDG_CONFIG_HOME/quartercar/rig.key``, or
 ``~/.config/quartercar/rig.key`` when XDG_CONFIG_HOME is unset or not absolute; the first
 ``quartercar serve --rig udp://…`` or ``quartercar agent`` that finds no file there creates
-it (``os.open(…, O_CREAT | O_EXCL, 0o600)``: never over another one, never readable by others
-even for an instant). So on one machine nothing needs configuring; for an agent on another
-machine, copy the file there (same path, or ``--key FILE``).
+it (written under a temporary name with mode 0600, then linked to its name: never over
+another one, never half-written, never readable by others even for an instant). So on
+one machine nothing needs configuring; for an agent on another machine, copy the file
+there (same path, or ``--key FILE``).
 
 A file named explicitly (``--rig-key``, QUARTERCAR_RIG_KEY_FILE, ``--key``) must exist: a
 mistyped path must not quietly make a new key that no agent knows. A key file that group or
@@ -20,6 +21,7 @@ import os
 import re
 import secrets
 import stat
+import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -48,9 +50,18 @@ def create(path: Path) -> bytes:
     """
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     key = secrets.token_bytes(KEY_BYTES)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w", encoding="ascii") as out:
-        out.write(key.hex() + "\n")
+    # written whole under a temporary name (mkstemp: O_EXCL, mode 0600), then linked to its
+    # name, which fails if that exists: a serve and an agent starting at the same instant
+    # never read a half-written file, and neither overwrites the other's key
+    fd, temporary = tempfile.mkstemp(prefix=".rig.key-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="ascii") as out:
+            out.write(key.hex() + "\n")
+            out.flush()
+            os.fsync(out.fileno())
+        os.link(temporary, path)
+    finally:
+        os.unlink(temporary)
     return key
 
 

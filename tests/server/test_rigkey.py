@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import stat
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -103,3 +105,20 @@ def test_serve_reads_the_key_from_the_environment(
     assert main(["serve", "--rig", "udp://127.0.0.1:9100", "--data", str(tmp_path)]) == 2
     assert "from-env.key: no such key file" in capsys.readouterr().err
 
+
+
+def test_many_first_uses_at_once_all_read_one_whole_key(_no_home_rig_key: Path) -> None:
+    """A serve and an agent starting at the same instant: one of them makes the key, every
+    one of them reads that same key, none sees a half-written file, no temporary is left."""
+    start = threading.Barrier(16)
+
+    def first_use() -> bytes:
+        start.wait()
+        return rigkey.load(None)
+
+    with ThreadPoolExecutor(16) as pool:
+        keys = list(pool.map(lambda _: first_use(), range(16)))
+    assert len(set(keys)) == 1 and len(keys[0]) == rigkey.KEY_BYTES
+    folder = rigkey.default_path().parent
+    assert sorted(p.name for p in folder.iterdir()) == ["rig.key"]
+    assert rigkey.read(folder / "rig.key") == keys[0]
