@@ -402,7 +402,9 @@ def test_delay_sends_every_datagram_late_without_blocking() -> None:
         client.request()
         requested = time.monotonic()
         assert isinstance(client.recv(), Hello)
-        assert time.monotonic() - requested >= 0.020  # the hello too leaves late
+        # at least the 20 ms, less the time between the agent's receipt and this test's
+        # stamp taken after its send returned (measured: up to 0.11 ms on a busy machine)
+        assert time.monotonic() - requested >= 0.019  # the hello too leaves late
         received = []
         for _ in paced(0.005, 0.1):
             client.send()
@@ -411,7 +413,7 @@ def test_delay_sends_every_datagram_late_without_blocking() -> None:
         got = samples(received)
         assert [s.command_seq for _, s in got] == list(range(2, 22))
         latency = [t - client.sent_at[s.command_seq] for t, s in got]
-        assert min(latency) >= 0.020  # s
+        assert min(latency) >= 0.019  # s: 20 ms, less the stamp's slack (above)
         assert max(latency) - min(latency) < 0.38  # one queue, not 20 ms per datagram in turn
         assert agent.terminate()[0] == 0
     finally:
