@@ -40,6 +40,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -52,6 +53,8 @@ from sim.errors import ParameterError
 
 ANALYSIS_NICE = 10
 """Niceness added to each worker process (lower CPU priority than the web process)."""
+PARENT_CHECK_S = 0.5
+"""How often a worker checks that the web process that made it is still there [s]."""
 RETRY_AFTER_S = 1
 """The Retry-After of a 503 "analysis busy", in whole seconds."""
 BUSY_DELAY_S = 0.5
@@ -71,10 +74,20 @@ class AnalysisError(RuntimeError):
     """A job failed in its worker for another reason than a bad parameter."""
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     with contextlib.suppress(OSError):
         os.nice(ANALYSIS_NICE)
+    threading.Thread(target=_exit_with_parent, args=(parent_pid,), name="parent-watch",
+                     daemon=True).start()
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """End this worker once the web process that made it is gone (SIGKILL, a crash): checked
+    every PARENT_CHECK_S, so a crashed server never leaves its analysis workers behind."""
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_CHECK_S)
+    os._exit(0)
 
 
 def _call(job: Job, args: tuple[Any, ...]) -> tuple[str, Any]:
@@ -117,6 +130,7 @@ class AnalysisPool:
 
     def _new_executor(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
+                                   initargs=(os.getpid(),),
                                    mp_context=multiprocessing.get_context("spawn"))
 
     @property

@@ -5,20 +5,23 @@ replaced."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import csv
 import json
 import multiprocessing
 import os
 import signal
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from live_server import Server
 
 from server.analysis import bode_json, lqr_document, modes_document
-from server.analysispool import AnalysisBusy, AnalysisPool
+from server.analysispool import ANALYSIS_NICE, AnalysisBusy, AnalysisPool
 from server.app import create_app
 from server.cli import main
 from server.settings import Settings
@@ -166,3 +169,33 @@ def test_a_killed_worker_is_replaced() -> None:
 def test_bad_pool_sizes_are_refused(workers: int, queue: int) -> None:
     with pytest.raises(ValueError, match="workers must be >= 1"):
         AnalysisPool(workers, queue)
+
+
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid:
+                found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_a_killed_server_leaves_no_analysis_worker_behind(tmp_path: Path) -> None:
+    server = Server(tmp_path / "data")
+    server.start()
+    try:
+        assert server.proc is not None
+        assert server.get("/api/bode?points=3").status_code == 200  # the worker is up
+        workers = [p for p in _children(server.proc.pid)
+                   if os.getpriority(os.PRIO_PROCESS, p) >= ANALYSIS_NICE]
+        assert workers, "no analysis worker found"
+        server.kill()  # SIGKILL to the web process alone, as a crash
+        deadline = time.monotonic() + 20.0
+        while any(Path(f"/proc/{p}").exists() for p in workers):
+            assert time.monotonic() < deadline, "an analysis worker outlived its server"
+            time.sleep(0.05)
+    finally:
+        server.stop()
