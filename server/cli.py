@@ -1,4 +1,4 @@
-"""The `quartercar` command line (SPEC 6).
+"""The `quartercar` command line (README, Commands).
 
 One subcommand per ``_cmd_<name>(args) -> int``, registered in build_parser(); main() is the
 single error boundary: a user's mistake (a ParameterError, an argparse usage error, an
@@ -55,7 +55,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _rig_options() -> _Parser:
-    """--rig-file, taken by every command (SPEC 6)."""
+    """--rig-file, taken by every command (README, Commands)."""
     parent = _Parser(add_help=False)
     parent.add_argument(
         "--rig-file",
@@ -66,9 +66,9 @@ def _rig_options() -> _Parser:
 
 
 def _lqr_options() -> _Parser:
-    """--weights NAME or --q-rattle X --q-tire Y --r-force Z (SPEC 1.5)."""
+    """--weights NAME or --q-rattle X --q-tire Y --r-force Z (docs/physics.md §6)."""
     parent = _Parser(add_help=False)
-    group = parent.add_argument_group("LQR weights (SPEC 1.5)")
+    group = parent.add_argument_group("LQR weights (docs/physics.md §6)")
     group.add_argument(
         "--weights",
         metavar="NAME",
@@ -206,8 +206,8 @@ def _output_file(path: str) -> Iterator[IO[str]]:
 
 
 def write_trace_csv(out: IO[str], data: FloatArray) -> None:
-    """The trace in the one CSV format of server/tracecsv.py (SPEC 5.1), which the server's
-    CSV download also writes; rows formatted CSV_CHUNK_ROWS at a time."""
+    """The trace in the one CSV format of server/tracecsv.py (docs/physics.md §17), which the
+    server's CSV download also writes; rows formatted CSV_CHUNK_ROWS at a time."""
     from server import tracecsv
 
     tracecsv.write_trace_csv(out, data, chunk_rows=CSV_CHUNK_ROWS)
@@ -316,21 +316,24 @@ def build_parser() -> argparse.ArgumentParser:
         sub.set_defaults(handler=handler)
         return sub
 
-    add("modes", _cmd_modes, "natural frequencies and mode shapes (SPEC 1.4), JSON", rig)
-    add("lqr", _cmd_lqr, "LQR gain and closed-loop poles (SPEC 1.5), JSON", rig, lqr)
-    bode = add("bode", _cmd_bode, "frequency responses to road velocity (SPEC 1.6), CSV", rig, lqr)
+    add("modes", _cmd_modes, "natural frequencies and mode shapes (docs/physics.md §5), JSON", rig)
+    add("lqr", _cmd_lqr, "LQR gain and closed-loop poles (docs/physics.md §6), JSON", rig, lqr)
+    bode = add("bode", _cmd_bode,
+               "frequency responses to road velocity (docs/physics.md §7), CSV", rig, lqr)
     bode.add_argument("--f-min", default="0.1", metavar="HZ", help="lowest frequency (0.1)")
     bode.add_argument("--f-max", default="100", metavar="HZ", help="highest frequency (100)")
     bode.add_argument("--points", default="500", metavar="N", help="log-spaced points (500)")
     bode.add_argument("--out", required=True, metavar="FILE.csv", help="CSV file, - for stdout")
 
-    simulate = add("simulate", _cmd_simulate, "run one test as fast as it can (SPEC 4, 5)", rig)
+    simulate = add("simulate", _cmd_simulate,
+                   "run one test as fast as it can (docs/physics.md §15, §17)", rig)
     source = simulate.add_mutually_exclusive_group(required=True)
     source.add_argument(
-        "scenario", nargs="?", metavar="SCENARIO.json", help="a test as JSON (SPEC 4)"
+        "scenario", nargs="?", metavar="SCENARIO.json", help="a test as JSON (docs/physics.md §15)"
     )
     source.add_argument("--preset", metavar="NAME", help="a named test (quartercar presets)")
-    simulate.add_argument("--out", metavar="FILE.csv", help="write the trace (SPEC 5.1) as CSV")
+    simulate.add_argument("--out", metavar="FILE.csv",
+                          help="write the trace (docs/physics.md §17) as CSV")
     add("presets", _cmd_presets, "the named tests, JSON list of {name, description, scenario}", rig)
     sweep = add("sweep", _cmd_sweep, "many tests: a base scenario and the fields to vary, CSV", rig)
     sweep.add_argument(
@@ -342,7 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", metavar="N", help="threads (default: one per core)")
     sweep.add_argument("--out", required=True, metavar="FILE.csv", help="CSV file, - for stdout")
 
-    serve = add("serve", _cmd_serve, "the dashboard and API (SPEC 7, 8) in one worker process")
+    serve = add("serve", _cmd_serve, "the dashboard and API (docs/api.md, "
+                "docs/stream-protocol.md) in one worker process")
     serve.add_argument("--host", help="address to bind (127.0.0.1; another needs --token)")
     serve.add_argument("--port", help="TCP port (8000)")
     serve.add_argument("--data", metavar="DIR", help="data folder for the run store (./data)")

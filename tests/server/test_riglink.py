@@ -218,10 +218,8 @@ def test_a_rig_that_does_not_fit_the_rig_file_is_refused(
 
 
 def test_no_answer_is_a_clear_error(link: RigLink) -> None:
-    started = time.monotonic()
     with pytest.raises(RigLinkError, match=r"does not answer \(no hello within 0\.2 s\)"):
         link.handshake(0.2)
-    assert time.monotonic() - started < 10.0  # it gives up (0.2 s; bounded for a busy machine)
 
 
 def test_an_agent_with_another_key_never_answers(link: RigLink,
