@@ -13,6 +13,7 @@ import os
 import signal
 import time
 from collections.abc import Iterator
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +32,28 @@ from sim.params import RigConfig
 
 pytestmark = pytest.mark.slow
 WEIGHTS = LqrWeights.named("ride-moderate")
-SLOW = (RigConfig(), WEIGHTS, 0.1, 100.0, 100_000)
-"""A bode job of a few seconds: it holds its worker while a test fills or probes the pool."""
+RELEASE_TIMEOUT_S = 60.0
+
+
+@contextlib.contextmanager
+def held_worker(pool: AnalysisPool, tmp_path: Path) -> Iterator[Future[tuple[str, Any]]]:
+    """A job that holds its worker until the block ends, whatever the machine's speed: it
+    reads a FIFO, which blocks until the test opens the other end and closes it."""
+    gate = tmp_path / "gate"
+    os.mkfifo(gate)
+    hold = pool.submit(gate.read_bytes)
+    try:
+        yield hold
+    finally:
+        deadline = time.monotonic() + RELEASE_TIMEOUT_S
+        while True:  # ENXIO until the worker has opened the FIFO for reading
+            try:
+                os.close(os.open(gate, os.O_WRONLY | os.O_NONBLOCK))
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the held job never opened its gate"
+                time.sleep(0.01)
+        assert hold.result(timeout=RELEASE_TIMEOUT_S) == ("ok", b"")
 
 
 @pytest.fixture(scope="module")
@@ -84,11 +105,11 @@ def test_a_bad_range_in_the_worker_is_the_models_422(client: TestClient) -> None
     assert "f_max_hz" in err["msg"]
 
 
-def test_a_full_pool_answers_503_with_retry_after_then_serves_again(client: TestClient) -> None:
+def test_a_full_pool_answers_503_with_retry_after_then_serves_again(client: TestClient,
+                                                                    tmp_path: Path) -> None:
     pool: AnalysisPool = client.app.state.analysis  # type: ignore[attr-defined]
     assert pool.capacity == 1
-    hold = pool.submit(bode_json, *SLOW)  # the one worker, for seconds
-    try:
+    with held_worker(pool, tmp_path) as hold:  # the one worker
         for path in ("/api/bode", "/api/lqr", "/api/modes"):
             r = client.get(path)
             assert r.status_code == 503, path
@@ -96,8 +117,6 @@ def test_a_full_pool_answers_503_with_retry_after_then_serves_again(client: Test
             assert "analysis busy" in r.json()["detail"]
             assert "retry" in r.json()["detail"]
         assert not hold.done()  # the 503s came while the pool was full
-    finally:
-        hold.result(timeout=120)
     assert pool.in_flight == 0
     assert client.get("/api/bode", params={"points": 10}).status_code == 200
 
@@ -107,34 +126,30 @@ def test_with_a_token_a_full_pool_still_asks_for_it_first(tmp_path: Path) -> Non
                         analysis_workers=1, analysis_queue=0)
     with TestClient(create_app(settings)) as c:
         pool: AnalysisPool = c.app.state.analysis  # type: ignore[attr-defined]
-        hold = pool.submit(bode_json, *SLOW)
-        try:
+        with held_worker(pool, tmp_path) as hold:
             assert c.get("/api/bode").status_code == 401
             bearer = {"Authorization": "Bearer a-token-of-sixteen-chars"}
             assert c.get("/api/bode", headers=bearer).status_code == 503
             c.cookies.set("quartercar_token", "a-token-of-sixteen-chars")
             assert c.get("/api/modes").status_code == 503
             assert not hold.done()
-        finally:
-            hold.result(timeout=120)
 
 
 def run(coro: Any) -> Any:
     return asyncio.run(coro)
 
 
-def test_admission_counts_running_and_waiting_jobs_and_refuses_beyond() -> None:
+def test_admission_counts_running_and_waiting_jobs_and_refuses_beyond(tmp_path: Path) -> None:
     pool = AnalysisPool(workers=1, queue=1)
     try:
         pool.start()[0].result(timeout=120)
-        first = pool.submit(bode_json, *SLOW)
-        second = pool.submit(bode_json, RigConfig(), WEIGHTS, 1.0, 10.0, 3)  # waits
-        assert pool.in_flight == 2
-        with pytest.raises(AnalysisBusy, match="analysis busy: 1 worker"):
-            pool.submit(bode_json, RigConfig(), WEIGHTS, 1.0, 10.0, 3)
-        assert not first.done()  # refused while the first held the worker
+        with held_worker(pool, tmp_path) as first:
+            second = pool.submit(bode_json, RigConfig(), WEIGHTS, 1.0, 10.0, 3)  # waits
+            assert pool.in_flight == 2
+            with pytest.raises(AnalysisBusy, match="analysis busy: 1 worker"):
+                pool.submit(bode_json, RigConfig(), WEIGHTS, 1.0, 10.0, 3)
+            assert not first.done() and not second.done()  # the first holds the worker
         assert second.result(timeout=120)[0] == "ok"
-        assert first.result(timeout=120)[0] == "ok"
         assert pool.in_flight == 0
         small = run(pool.run(bode_json, RigConfig(), WEIGHTS, 1.0, 10.0, 3))
         assert json.loads(small)["freq_hz"] == pytest.approx([1.0, 10**0.5, 10.0])
