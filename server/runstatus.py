@@ -15,6 +15,7 @@ class RunStatus(StrEnum):
     FINISHED = "finished"
     STOPPED = "stopped"
     ESTOPPED = "estopped"
+    TRIPPED = "tripped"
     FAILED = "failed"
     INTERRUPTED = "interrupted"
 
