@@ -24,9 +24,10 @@ from sim import kernel as k
 from sim import validate
 from sim.controlloop import ControlLoop
 from sim.errors import DivergenceError, ParameterError
-from sim.metrics import TRACE_COLUMNS, Tracking, compute_metrics
+from sim.metrics import TRACE_COLUMNS
 from sim.params import RigConfig
 from sim.plant import N_STATE, PLANT_LINEAR, PLANT_NONLINEAR, coil_vector, mechanics_vector
+from sim.runmetrics import MetricsAccumulator
 from sim.scenario import Scenario
 from sim.sensors import (
     gauss_table,
@@ -162,23 +163,12 @@ class Simulator(ControlLoop):
         self._x[0:4] = state
 
 
-def tracking_of(scenario: Scenario) -> Tracking | None:
-    """Which columns a tracking test compares: position reference, or force demand vs force."""
-    ctrl = scenario.controller
-    ref = ctrl.reference
-    freq = getattr(ref, "frequency_hz", None) if ref is not None and ref.kind == "sine" else None
-    if ctrl.kind == "position_pid":
-        return Tracking("zsusp_ref", "zsusp", freq)
-    if ctrl.kind in ("force_pid", "lqr", "skyhook") and scenario.actuator.coil:
-        return Tracking("f_cmd", "f_act", freq if ctrl.kind == "force_pid" else None)
-    return None
-
-
 def metrics_of(trace: Trace, scenario: Scenario, rig: RigConfig) -> dict[str, float]:
-    """SPEC 5.2 metrics of a finished trace."""
-    return compute_metrics(trace.as_mapping(), rate_hz=trace.rate_hz,
-                           static_tire_load_N=rig.mechanics.static_tire_load_N,
-                           airborne_s=trace.airborne_s, tracking=tracking_of(scenario))
+    """The metrics (docs/physics.md §14) of a trace of ``scenario`` on ``rig``: its rows
+    through the MetricsAccumulator that a live run feeds tick by tick."""
+    acc = MetricsAccumulator(scenario, rig, trace.columns, trace.rate_hz)
+    acc.add(trace.data)
+    return acc.result(airborne_s=trace.airborne_s)
 
 
 def simulate(scenario: Scenario, rig: RigConfig | None = None) -> tuple[Trace, dict[str, float]]:
