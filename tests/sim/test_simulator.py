@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from sim.errors import DivergenceError, ParameterError
+from sim.linear import design_model
 from sim.params import Limits, Mechanics, RigConfig
 from sim.pid import PidGains
 from sim.presets import preset
@@ -145,19 +147,62 @@ def energy(trace: Any, m: Mechanics) -> np.ndarray:
                   + m.tire_stiffness_N_per_m * trace.column("zt") ** 2)
 
 
-@settings(max_examples=30, deadline=None)
+def energy_gain_bound(plant: str, m: Mechanics, h: float, steps: int) -> float:
+    """The largest relative energy gain RK4 can make in `steps` steps of h on a passive rig.
+
+    In energy coordinates y = W·x, W = diag(√ks, √ms, √kt, √mu), E = ½|y|² and the linear
+    rig is ẏ = S·y with S = W·A·W⁻¹. The exact step y* = e^(hS)·y0 has |y*| ≤ |y0| (the rig
+    is passive); RK4's step is P(hS)·y0 with P(z) = 1 + z + z²/2 + z³/6 + z⁴/24, the Taylor
+    polynomial of e^z, so its error is the series' tail:
+
+        |P(hS)·y0 − y*| ≤ τ·|y0|,   τ = e^(hρ) − P(hρ) ≈ (hρ)⁵/120,   ρ = ‖S‖₂,
+
+    hence |y1| ≤ (1 + τ)·|y0| and E1 ≤ (1 + τ)²·E0: a gain of at most 2τ + τ² per step,
+    (1 + τ)^(2·steps) − 1 over `steps` steps. ρ is the norm, not the spectral radius: S is
+    not normal (damping); at the default rig ρ = 93.9 s⁻¹ (largest |eigenvalue| 87.7 s⁻¹),
+    so at h = 1 ms τ = 6.2e-8.
+
+    The nonlinear rig's friction sigmoids are steepest at zero velocity, where its Jacobian
+    is A with bs = Cd·ad/2 + cd, b1 = C2·a2/2, b2 = C1·a1/2 (ρ = 343.9 s⁻¹, τ = 4.3e-5).
+    There the same formula is a model of the bound, not a proof (RK4's error also holds
+    the sigmoids' higher derivatives, which scale as further powers of a·C/m): the test
+    and a run of 3000 drawn cases (docs/design/sim.md §The energy test) check it holds.
+    """
+    if plant == "nonlinear":
+        m = dataclasses.replace(
+            m, linear_damping_Ns_per_m=m.damper_coulomb_N * m.damper_slope_s_per_m / 2
+            + m.damper_viscous_Ns_per_m,
+            linear_sprung_friction_Ns_per_m=m.sprung_friction_coulomb_N
+            * m.sprung_friction_slope_s_per_m / 2,
+            linear_unsprung_friction_Ns_per_m=m.unsprung_friction_coulomb_N
+            * m.unsprung_friction_slope_s_per_m / 2)
+    w = np.sqrt([m.suspension_stiffness_N_per_m, m.sprung_mass_kg, m.tire_stiffness_N_per_m,
+                 m.unsprung_mass_kg])
+    rho = float(np.linalg.norm(np.diag(w) @ design_model(m).A @ np.diag(1.0 / w), 2))
+    z = h * rho
+    tau = math.exp(z) - (1.0 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+    return float((1.0 + tau) ** (2 * steps) - 1.0)
+
+
+@settings(max_examples=60)
 @given(
     plant=st.sampled_from(["nonlinear", "linear"]),
     zsusp=st.floats(-0.03, 0.03), vs=st.floats(-1.0, 1.0), zt=st.floats(-0.005, 0.005),
     vu=st.floats(-1.0, 1.0),
 )
+@example(plant="linear", zsusp=0.0, vs=0.75, zt=0.0003, vu=0.75)  # once failed at 1e-12·E0
 def test_a_flat_road_never_adds_energy_to_the_passive_rig(
     plant: str, zsusp: float, vs: float, zt: float, vu: float
 ) -> None:
-    sim = Simulator(scenario(FLAT, 2.0, plant=plant))
+    # Per tick the energy may rise only by RK4's own error (energy_gain_bound), and by the
+    # rounding of E itself (a few ulp); a model that added energy would gain O(h) per tick.
+    sc = scenario(FLAT, 2.0, plant=plant)
+    sim = Simulator(sc)
     sim.set_initial_state([zsusp, vs, zt, vu])
     e = energy(sim.run(), Mechanics())
-    assert np.all(np.diff(e) <= 1e-12 * max(e[0], 1e-12))
+    h = sc.period_s / sc.substeps
+    bound = energy_gain_bound(plant, Mechanics(), h, sc.substeps) + 8 * np.finfo(float).eps
+    assert np.all(np.diff(e) <= bound * e[:-1])
     assert e[-1] <= e[0]
 
 
