@@ -40,7 +40,8 @@ from sim.kernel import (
 from sim.lqr import WEIGHT_SETS, LqrWeights, design_lqr
 from sim.params import Mechanics
 from sim.pid import PidGains
-from sim.road import WAVEFORM_KINDS, Shape, shape_from_mapping
+from sim.road import WAVEFORM_KINDS, shape_from_mapping
+from sim.shape import Shape
 
 CONTROLLER_KINDS = ("passive", "lqr", "skyhook", "force_pid", "position_pid", "open_loop")
 STATE_SOURCES = ("true", "estimated")

@@ -30,9 +30,9 @@ from sim.errors import ParameterError
 from sim.estimator import PACK_COLUMNS, Q_ROAD_DEFAULT_M2_PER_S, design_estimator, pack
 from sim.params import RigConfig
 from sim.pid import N_PID_STATE, PidGains, change_gains, gains_vector
-from sim.road import ZERO_PROGRAM
 from sim.scenario import Scenario
 from sim.sensors import butterworth_coefficients, prime_lowpass
+from sim.signalprogram import ZERO_PROGRAM
 
 TRIP_NAMES = {
     k.TRIP_FORCE: ("force", "N", "force_limit_N"),

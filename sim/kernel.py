@@ -45,7 +45,6 @@ from sim.plant import (
     state_of,
     tire_force,
 )
-from sim.road import rate_at, signal_at
 from sim.sensors import (
     lowpass,
     measure_acceleration,
@@ -53,6 +52,7 @@ from sim.sensors import (
     measure_force,
     normals5,
 )
+from sim.signalprogram import rate_at, signal_at
 
 # Outer controllers.
 CTRL_PASSIVE, CTRL_LQR, CTRL_SKYHOOK, CTRL_FORCE_REFERENCE, CTRL_POSITION_PID, CTRL_OPEN_LOOP = (

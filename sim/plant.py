@@ -29,7 +29,7 @@ import numpy as np
 
 from sim.jit import kernel
 from sim.params import Actuator, Mechanics
-from sim.road import rate_at
+from sim.signalprogram import rate_at
 
 # Layout of the mechanics vector handed to the compiled code (see `mechanics_vector`):
 # inverse masses and half sigmoid slopes are stored so that the hot loop only multiplies.

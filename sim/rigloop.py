@@ -43,9 +43,9 @@ from sim.estimator import estimate, estimate_nonlinear, predict, predict_nonline
 from sim.jit import kernel
 from sim.params import RigConfig
 from sim.plant import KT, STATIC_TIRE, mechanics_vector, tire_force
-from sim.road import signal_at
 from sim.scenario import Scenario
 from sim.sensors import lowpass
+from sim.signalprogram import signal_at
 from sim.simulator import COLUMNS, UNITS
 
 RIG_EXTRA_COLUMNS = ("stale", "zsusp_true", "vs_true", "zt_true", "vu_true", "i_coil_true")

@@ -28,7 +28,8 @@ from sim import validate
 from sim.actuator import ActuatorSpec, actuator_from_mapping
 from sim.controller import NEEDS_COIL, Controller, controller_from_mapping
 from sim.errors import ParameterError
-from sim.road import Shape, shape_from_mapping
+from sim.road import shape_from_mapping
+from sim.shape import Shape
 
 PLANTS = ("nonlinear", "linear")
 MAX_DURATION_S = 3600.0

@@ -37,7 +37,6 @@ from sim.plant import (
     rk4_step,
     state_of,
 )
-from sim.road import KIND_SAMPLES
 from sim.sensors import (
     gauss_table,
     measure_acceleration,
@@ -47,6 +46,7 @@ from sim.sensors import (
     normals5,
     sensor_vector,
 )
+from sim.signalprogram import KIND_SAMPLES
 
 MAX_STEP_S = 2.5e-4
 """Longest RK4 step [s]: a third of the coil's L/R (0.75 ms), as sim.scenario's default."""

@@ -13,23 +13,20 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from sim.errors import ParameterError
+from sim.iso8608 import ISO8608_GD_N0_M3, TABLE_MARGIN_S
 from sim.road import (
-    ISO8608_GD_N0_M3,
-    KIND_ZERO,
     ROAD_KINDS,
-    TABLE_MARGIN_S,
     WAVEFORM_KINDS,
-    ZERO_PROGRAM,
     Bump,
     Chirp,
     Iso8608,
     Samples,
-    Shape,
     Sine,
     Step,
     shape_from_mapping,
-    signal_at,
 )
+from sim.shape import Shape
+from sim.signalprogram import KIND_ZERO, ZERO_PROGRAM, signal_at
 
 
 def road(values: dict[str, Any], duration_s: float = 3.0) -> Shape:
