@@ -38,8 +38,8 @@ R → 0 the gain does not tend to C⁻¹; what it tends to is C·K → I − R·
 spanning the left null space of C (the corrected estimate reproduces noise-free measurements:
 C·K·C → C). The tests check that limit.
 
-The ZOH here is the augmented-matrix expm of sim.gate, which keeps its own as the private,
-coil-aware sim.gate._plant; there is no public helper to share yet.
+The ZOH here is the augmented-matrix expm of sim.closedloop, which keeps its own, coil-aware
+one (sim.closedloop.zoh_plant); the two are not shared yet.
 
 Compiled: `pack` lays the filter out as one (4, 14) array [Ad | Bd | C | D | K] and
 `estimate` is the update of `update` for the compiled ticks (sim.kernel, sim.rigloop), with u

@@ -13,13 +13,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from sim.closedloop import closed_loop_matrix, continuous_closed_loop_poles
 from sim.errors import ParameterError
 from sim.gate import (
     MAX_DELAY_TICKS,
     GateResult,
     check_gains,
-    closed_loop_matrix,
-    continuous_closed_loop_poles,
     delay_margin,
     delay_ticks_of,
 )
