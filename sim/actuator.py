@@ -1,4 +1,5 @@
-"""The actuator of a test (SPEC 3, 4): ideal force, or the voice coil with its force loop.
+"""The actuator of a test (docs/physics.md §9, §15): ideal force, or the voice coil with its
+force loop.
 
     ideal       applies the demanded force exactly and at once, held over each tick
                 (zero-order hold, no delay), optionally clipped to ±force_limit_N

@@ -1,4 +1,5 @@
-"""Frequency responses to road velocity, passive and with LQR feedback (SPEC 1.6, eqs 3.19-3.21).
+"""Frequency responses to road velocity, passive and with LQR feedback (docs/physics.md §7,
+eqs 3.19-3.21).
 
 With road velocity żr as the input and x(jω) = (jω·I − Ac)⁻¹·L·żr(jω) on the linear model
 (sim.linear), where Ac = A (passive, Fa = 0) or Ac = A − B·K (active, Fa = −K·x):

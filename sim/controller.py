@@ -1,8 +1,9 @@
-"""The outer controllers of a test (SPEC 4) and how each is handed to the compiled tick.
+"""The outer controllers of a test (docs/physics.md §10, §15) and how each is handed to the
+compiled tick.
 
     passive        no actuator force (a voice coil stays in circuit, driven at 0 V)
     lqr            Fa = −K·x, x = [zsusp, żs, zt, żu]; K from a named weight set, from
-                   q_rattle / q_tire / r_force, or given explicitly (SPEC 1.5)
+                   q_rattle / q_tire / r_force, or given explicitly (docs/physics.md §6)
     skyhook        Fa = −c_sky·żs (Karnopp 1974)
     force_pid      f_cmd = a force reference waveform [N], tracked by the coil's force loop
     position_pid   tracks a suspension-deflection reference [m] by the coil voltage
@@ -135,7 +136,7 @@ def lqr_gain(mech: Mechanics, weights: LqrWeights) -> tuple[float, ...]:
 
 
 def controller_from_mapping(values: Mapping[str, Any], duration_s: float) -> Controller:
-    """Parse the scenario's "controller" object (SPEC 4)."""
+    """Parse the scenario's "controller" object (docs/physics.md §15)."""
     f = "controller"
     validate.mapping(f, values)
     kind = validate.choice(f"{f}.kind", values.get("kind"), CONTROLLER_KINDS)

@@ -1,5 +1,5 @@
-"""Steady-state Kalman filter on the linear design model (issue 5: the rig measures positions,
-accelerations and force, not velocities).
+"""Steady-state Kalman filter on the linear design model: the rig measures positions,
+accelerations and force, not velocities (docs/physics.md §18).
 
 Plant (sim.linear, state x = [zsusp, żs, zt, żu]): ẋ = A·x + B·Fa + L·żr, with the road
 velocity żr taken as continuous white noise of intensity q_road [m²/s]
@@ -47,8 +47,8 @@ the load cell's unfiltered force at t_k (the force that acted until t_k, as the 
 see it; on a rig nothing better is known).
 
 Nonlinear prediction (`estimate_nonlinear`, reference `update_nonlinear`): the gain K above,
-but the prediction and the predicted measurement from the nonlinear rig (sim.plant, SPEC
-1.3) with the road at rest:
+but the prediction and the predicted measurement from the nonlinear rig (sim.plant, docs/physics.md
+§3) with the road at rest:
 
     x̂⁻_k = RK4 of ẋ = f(x, u_(k−1), żr = 0) over T,    ŷ_k = [x̂⁻1, x̂⁻3, f2(x̂⁻, u), f4(x̂⁻, u)]
     x̂_k  = x̂⁻_k + K·(y_k − ŷ_k)

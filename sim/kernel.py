@@ -16,7 +16,7 @@ One tick k, at t_k = k·T (T the control period):
     voice coil closes the force PID on the measured force and drives duty·V_supply;
  4. limits and e-stop: past a limit the actuator goes to zero at once and the run trips; an
     e-stop or trip opens the coil's driver (its current is interrupted in that tick);
- 5. the row of the trace is written (SPEC 5.1 columns, then the measured channels);
+ 5. the row of the trace is written (docs/physics.md §17 columns, then the measured channels);
  6. the physics is integrated over the tick by `substeps` RK4 steps with the force or the
     voltage held (zero-order hold), and checked for divergence.
 """

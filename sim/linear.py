@@ -1,13 +1,13 @@
 """The linear design model: the single source of A, B, L for LQR, Bode and the gain gate.
 
 State x = [zsusp, żs, zt, żu] (eq 3.10), deviations from static equilibrium, with
-zsusp = zu − zs (suspension compression, SPEC 1.2) and zt = zr − zu (tire compression);
+zsusp = zu − zs (suspension compression, docs/physics.md §1) and zt = zr − zu (tire compression);
 input Fa [N] (> 0 pushes the sprung mass up and the unsprung mass down, eq 3.5);
 disturbance road velocity żr [m/s]:
 
     ẋ = A·x + B·Fa + L·żr                                            (eq 3.9, gravity removed)
 
-from the linear equations of motion (SPEC 1.3 with Fd → bs·v, Ff2 → b1·żs, Ff1 → b2·żu and
+from the linear equations of motion (docs/physics.md §3 with Fd → bs·v, Ff2 → b1·żs, Ff1 → b2·żu and
 tire damping bt):
 
     żsusp   = żu − żs                                                       (eq 3.11)
@@ -23,7 +23,7 @@ so that
         ⎣ −ks/mu    bs/mu        kt/mu   −(bs+b2+bt)/mu    ⎦        ⎣ −1/mu ⎦       ⎣ bt/mu ⎦
 
 Differences from the printed thesis, on purpose: the thesis's A (3.15) has row 1
-[0 1 0 −1], i.e. zsusp = zs − zu; SPEC 1.2 fixes zsusp = zu − zs, hence [0 −1 0 1] here.
+[0 1 0 −1], i.e. zsusp = zs − zu; docs/physics.md §1 fixes zsusp = zu − zs, hence [0 −1 0 1] here.
 Eqs 3.12/3.14 print −Fa/ms and +Fa/mu; we follow eq 3.5 (H3 = [1, −1]ᵀ), so
 B = [0, 1/ms, 0, −1/mu]ᵀ. L's zt entry is +1 (żt = żr − żu; the thesis prints −1) and tire
 damping adds bt/mu to L's last entry. Gravity (D·g of eq 3.9) cancels in deviations from
@@ -65,7 +65,7 @@ def _frozen(field: str, value: object, shape: tuple[int, ...]) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class LinearModel:
-    """ẋ = A·x + B·Fa + L·żr and z̈s = Ca·x + Da·Fa, state order STATE_NAMES (SPEC 1.2).
+    """ẋ = A·x + B·Fa + L·żr and z̈s = Ca·x + Da·Fa, state order STATE_NAMES (docs/physics.md §1).
 
     A [1/s, 1/s², …] (4, 4); B (4,) per newton; L (4,) per m/s of road velocity; Ca (4,) and
     Da [1/kg] are the z̈s row of A and B (Ca·x + Da·Fa in m/s²; L's z̈s entry is 0, so road

@@ -1,4 +1,4 @@
-"""LQR state feedback on the linear design model (SPEC 1.5; thesis §4.2, Hrovat's form).
+"""LQR state feedback on the linear design model (docs/physics.md §6; thesis §4.2, Hrovat's form).
 
 Minimise, on ẋ = A·x + B·Fa + L·żr (sim.linear),
 
@@ -40,7 +40,8 @@ WEIGHT_SETS: dict[str, tuple[float, float, float]] = {
     "ride-moderate": (1e4, 1e5, 1e-4),
     "road-holding": (1e5, 1e6, 1e-4),
 }
-"""Named (q_rattle [1/s⁴], q_tire [1/s⁴], r_force [1/kg²]) sets of SPEC 1.5 (our choice)."""
+"""Named (q_rattle [1/s⁴], q_tire [1/s⁴], r_force [1/kg²]) sets of docs/physics.md §6 (our
+choice)."""
 
 DEFAULT_WEIGHTS = "ride-moderate"
 
@@ -58,7 +59,8 @@ def _check_weight(field: str, name: str, value: object) -> float:
 
 @dataclass(frozen=True)
 class LqrWeights:
-    """Weights of J (SPEC 1.5): q_rattle, q_tire [1/s⁴] in [0, 1e9]; r_force [1/kg²] in (0, 1e3]."""
+    """Weights of J (docs/physics.md §6): q_rattle, q_tire [1/s⁴] in [0, 1e9]; r_force [1/kg²]
+    in (0, 1e3]."""
 
     q_rattle: float
     q_tire: float

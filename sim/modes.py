@@ -1,4 +1,4 @@
-"""Undamped natural frequencies and mass-normalised mode shapes (SPEC 1.4, eqs 4.1-4.4).
+"""Undamped natural frequencies and mass-normalised mode shapes (docs/physics.md §5, eqs 4.1-4.4).
 
 For z = [zs, zu] and M, K of eq 3.6 (sim.linear.mass_stiffness):
 

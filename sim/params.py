@@ -1,4 +1,5 @@
-"""Rig parameters: mechanics (SPEC 1.1), actuator and sensors (SPEC 3), limits (SPEC 10).
+"""Rig parameters: mechanics (docs/physics.md §2), actuator and sensors (docs/physics.md §9),
+limits (docs/safety.md).
 
 Every coefficient of the equations is a named field with its unit in the name; each field
 carries its unit, accepted range, source and a line of meaning in its metadata, so that the
@@ -138,17 +139,17 @@ class Mechanics(_Validated):
     tire_liftoff: bool = field(
         default=False,
         metadata={"kind": "bool", "unit": "", "source": "option",
-                  "doc": "one-sided tire: the tire force never pulls (SPEC 1.1)"},
+                  "doc": "one-sided tire: the tire force never pulls (docs/physics.md §2)"},
     )
 
     @property
     def static_suspension_deflection_m(self) -> float:
-        """zsusp0 = ms·g/ks (SPEC 1.3)."""
+        """zsusp0 = ms·g/ks (docs/physics.md §3)."""
         return self.sprung_mass_kg * self.gravity_m_per_s2 / self.suspension_stiffness_N_per_m
 
     @property
     def static_tire_deflection_m(self) -> float:
-        """zt0 = (ms + mu)·g/kt (SPEC 1.3)."""
+        """zt0 = (ms + mu)·g/kt (docs/physics.md §3)."""
         return self.static_tire_load_N / self.tire_stiffness_N_per_m
 
     @property
@@ -159,7 +160,7 @@ class Mechanics(_Validated):
 
 @dataclass(frozen=True)
 class Actuator(_Validated):
-    """Voice coil LVCM-051-089-01 and MD10C driver (SPEC 3). Coil values are estimates.
+    """Voice coil LVCM-051-089-01 and MD10C driver (docs/physics.md §9). Coil values are estimates.
 
         v_coil = duty·V_supply,  duty ∈ [−1, 1]              (sign-magnitude PWM)
         v_coil = R·i + L·di/dt + Ke·(żs − żu),  Fa = Kf·i
@@ -191,7 +192,8 @@ class Actuator(_Validated):
 
 @dataclass(frozen=True)
 class Sensors(_Validated):
-    """Load cell LCCA-250 + AD620 + 16-bit ADC; RC13 transducers; ±2 g accelerometers (SPEC 3).
+    """Load cell LCCA-250 + AD620 + 16-bit ADC; RC13 transducers; ±2 g accelerometers
+    (docs/physics.md §9).
 
     Load-cell chain:  u_adc = F·(sensitivity·excitation/capacity)·G,  G = 1 + 49.4 kΩ/RG,
     plus white noise and mains pick-up, quantised to the ADC's LSB = 2·range/2^bits.
@@ -282,7 +284,7 @@ class Sensors(_Validated):
 
 @dataclass(frozen=True)
 class Limits(_Validated):
-    """Safety limits (SPEC 10): a breach trips the run, actuator to zero."""
+    """Safety limits (docs/safety.md): a breach trips the run, actuator to zero."""
 
     SECTION = "limits"
 

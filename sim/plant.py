@@ -1,10 +1,10 @@
 """Equations of motion of the rig and of the voice coil, and the RK4 step that integrates them.
 
-State of the integrator, deviations from static equilibrium (SPEC 1.2):
+State of the integrator, deviations from static equilibrium (docs/physics.md §1):
 
     x = [zsusp, żs, zt, żu, i]      zsusp = zu − zs,  zt = zr − zu,  i = coil current [A]
 
-Nonlinear rig (SPEC 1.3, Fa sign of eq 3.5). The static terms cancel exactly because
+Nonlinear rig (docs/physics.md §3, Fa sign of eq 3.5). The static terms cancel exactly because
 ks·zsusp0 = ms·g and kt·zt0 = (ms + mu)·g, so they are written as deviations:
 
     ms·z̈s =  ks·zsusp + Fd(żu − żs) − Ff2(żs) + Fa                       (eq 3.12)
@@ -17,7 +17,7 @@ ks·zsusp0 = ms·g and kt·zt0 = (ms + mu)·g, so they are written as deviations
 Linear rig: ẋ[0:4] = A·x[0:4] + B·Fa + L·żr with A, B, L from `sim.linear.design_model`, the
 single source of the design model.
 
-Voice coil (SPEC 3): L_c·di/dt = v_coil − R·i − Ke·(żs − żu),  Fa = Kf·i. With the ideal
+Voice coil (docs/physics.md §9): L_c·di/dt = v_coil − R·i − Ke·(żs − żu),  Fa = Kf·i. With the ideal
 actuator the force is given and held over the tick; the current stays 0.
 """
 

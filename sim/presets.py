@@ -1,4 +1,4 @@
-"""The thesis's tests by name (SPEC 4), as scenario objects of the one JSON shape.
+"""The thesis's tests by name (docs/physics.md §15), as scenario objects of the one JSON shape.
 
 Roads (thesis ch. 4 and 6): a 30 cm long, 2 cm high bump at 72 km/h; a 2 mm 15 Hz sine; a
 10 mm 0.5 Hz sine; each passive, with ideal LQR, and with LQR through the voice coil and its

@@ -16,8 +16,9 @@ no fresh sample came (the last one is held and the row is marked stale) and:
  4. applies the rig file's limits to the measurements (|F| > force_limit_N, |zsusp| >
     suspension_travel_limit_m, |duty·V_supply| > coil_voltage_limit_V): duty 0 from this tick,
     the run trips. The coil current is not measured, so its limit cannot act here;
- 5. writes the row: SPEC 5.1 columns from the measurements (zsusp, zt, acc_s, acc_u measured;
-    vs, vu estimated; zr the road commanded to the rig; zu = zr − zt, zs = zu − zsusp;
+ 5. writes the row: the columns of docs/physics.md §17 from the measurements (zsusp, zt,
+    acc_s, acc_u measured; vs, vu estimated; zr the road commanded to the rig; zu = zr − zt,
+    zs = zu − zsusp;
     f_act = the load cell unfiltered, f_meas filtered; v_coil = duty·V_supply; i_coil only as
     the virtual rig's truth, else NaN; f_tire = kt·zt (liftoff-aware)), then the measured
     channels, then RIG_EXTRA_COLUMNS: stale (1 when the tick had no fresh sample) and the

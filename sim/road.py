@@ -1,11 +1,8 @@
 """Road profiles and reference waveforms: time signals whose amplitude unit is a parameter.
 
-One shape describes a road zr(t) [m] (SPEC 2), a position or force reference [m, N] or a coil
-voltage [V] (SPEC 4: waveforms "use the road shapes with the unit in the name"). In a
-scenario the amplitude keys carry the unit (``height_m``, ``amplitude_N``, ``values_V``; the
-points of a road are ``zr_m``); time and space fields are SI (``start_s``, ``length_m``,
-``speed_mps``, ``frequency_hz``). In the dataclasses the amplitude fields are ``height``,
-``amplitude`` and ``values``, in the unit named by the shape's ``unit`` field.
+One shape describes a road zr(t) [m] (docs/physics.md §8), a position or force reference
+[m, N] or a coil voltage [V] (docs/physics.md §15: waveforms use the road shapes, with the
+unit in the key names; sim.shape).
 
 With τ = t − t0, t0 = start_s (value; the derivative is the exact d/dt):
 
@@ -272,7 +269,8 @@ class Samples(Shape):
 _SHAPES: dict[str, type[Shape]] = {
     cls.kind: cls for cls in (Bump, Sine, Step, Chirp, Iso8608, Samples)
 }
-# SPEC 2 defaults of the amplitude fields of a road (unit m); other units have none.
+# The defaults (docs/physics.md §8) of the amplitude fields of a road (unit m); other units
+# have none.
 _ROAD_AMPLITUDE_DEFAULTS: dict[str, dict[str, float]] = {"bump": {"height": 0.02}}
 
 
@@ -283,7 +281,7 @@ def shape_from_mapping(values: Mapping[str, Any], *, field: str, unit: str,
     ``field`` is the dotted prefix of error messages ("road", "controller.reference"),
     ``unit`` the amplitude unit ("m", "N", "V"), ``duration_s`` the run's length (a chirp
     sweeps over it, an iso8608 table covers it, start_s must lie in it). Left-out fields
-    take the defaults of SPEC 2; the amplitude of a non-road waveform is required.
+    take the defaults of docs/physics.md §8; the amplitude of a non-road waveform is required.
     """
     validate.mapping(field, values)
     validate.choice("unit", unit, tuple(AMPLITUDE_LIMITS))

@@ -1,4 +1,5 @@
-"""A test (scenario): the one JSON shape of SPEC 4, shared by the CLI, REST and the presets.
+"""A test (scenario): the one JSON shape of docs/physics.md §15, shared by the CLI, REST and
+the presets.
 
     {"name": "bump-lqr-actuator",
      "road": {"kind": "bump", "height_m": 0.02, ...},

@@ -1,7 +1,7 @@
 """What the rig's sensors report: the true signals through noise, pick-up, ranges and the ADC.
 
 Every measured channel goes through the one 16-bit ADC (one bipolar range ±U for all
-channels, LSB = 2·U/2^bits, SPEC 3 / hardware-notes):
+channels, LSB = 2·U/2^bits, docs/physics.md §9):
 
     load cell   u = k·F + n_F·k·w + m_F·k·sin(2π·f_mains·t),   k = sensitivity·excitation/
                 capacity·G [V/N], G = 1 + 49.4 kΩ/RG (AD620);  F_meas = q(u)/k

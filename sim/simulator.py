@@ -66,7 +66,8 @@ def linear_block(rig: RigConfig) -> np.ndarray:
 
 @dataclass
 class Trace:
-    """The recorded rows of a run (SPEC 5.1 columns, then EXTRA_COLUMNS) and how it ended."""
+    """The recorded rows of a run (the columns of docs/physics.md §17, then EXTRA_COLUMNS) and
+    how it ended."""
 
     data: np.ndarray
     rate_hz: float

@@ -1,7 +1,7 @@
 """ISO 2631-1 frequency weighting Wk for vertical whole-body vibration.
 
-The analog weighting (ISO 2631-1:1997 Annex A; hardware notes, "Ride and road-holding
-metrics"), with ωᵢ = 2π·fᵢ and s = j·2π·f:
+The analog weighting (ISO 2631-1:1997 Annex A; docs/physics.md §14), with ωᵢ = 2π·fᵢ and
+s = j·2π·f:
 
     Hh = s² / (s² + √2·ω1·s + ω1²)                                   f1 = 0.4 Hz   high-pass
     Hl = ω2² / (s² + √2·ω2·s + ω2²)                                  f2 = 100 Hz   low-pass

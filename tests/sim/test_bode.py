@@ -1,4 +1,4 @@
-"""Frequency responses to road velocity (SPEC 1.6, eqs 3.19-3.21)."""
+"""Frequency responses to road velocity (docs/physics.md §7, eqs 3.19-3.21)."""
 
 from __future__ import annotations
 

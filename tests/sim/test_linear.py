@@ -1,4 +1,4 @@
-"""The linear design model: matrix entries, signs, statics and damping (SPEC 1.2-1.3)."""
+"""The linear design model: matrix entries, signs, statics and damping (docs/physics.md §1, §3)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def test_matrices_with_the_thesis_defaults() -> None:
     model = design_model(Mechanics())
     expected_A = np.array(
         [
-            [0.0, -1.0, 0.0, 1.0],  # żsusp = żu − żs (SPEC: zsusp = zu − zs)
+            [0.0, -1.0, 0.0, 1.0],  # żsusp = żu − żs (docs/physics.md §1: zsusp = zu − zs)
             [KS / MS, -BS / MS, 0.0, BS / MS],
             [0.0, 0.0, 0.0, -1.0],  # żt = żr − żu
             [-KS / MU, BS / MU, KT / MU, -BS / MU],

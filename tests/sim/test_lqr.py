@@ -1,4 +1,5 @@
-"""LQR design (SPEC 1.5): stability, the Riccati residual, optimality, limits, validation."""
+"""LQR design (docs/physics.md §6): stability, the Riccati residual, optimality, limits,
+validation."""
 
 from __future__ import annotations
 

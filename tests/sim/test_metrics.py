@@ -1,4 +1,4 @@
-"""SPEC 5.2 metrics from a trace, against values derived by hand."""
+"""docs/physics.md §14 metrics from a trace, against values derived by hand."""
 
 from __future__ import annotations
 
@@ -30,7 +30,8 @@ Series = NDArray[np.float64]
 
 
 def make_trace(n: int, rate: float = RATE, **cols: Series) -> dict[str, Series]:
-    """All SPEC 5.1 columns, zero unless given; acc_s a small 6.3 Hz sine so Wk is defined."""
+    """All columns of docs/physics.md §17, zero unless given; acc_s a small 6.3 Hz sine so Wk
+    is defined."""
     t = np.arange(n) / rate
     trace = {c: np.zeros(n) for c in TRACE_COLUMNS}
     trace["t"] = t

@@ -1,4 +1,4 @@
-"""Natural frequencies and mass-normalised mode shapes (SPEC 1.4, eqs 4.1-4.4)."""
+"""Natural frequencies and mass-normalised mode shapes (docs/physics.md §5, eqs 4.1-4.4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The thesis's qualitative findings, reproduced on the presets (thesis ch. 4-6, SPEC 4)."""
+"""The thesis's qualitative findings, reproduced on the presets (thesis ch. 4-6,
+docs/physics.md §15)."""
 
 from __future__ import annotations
 

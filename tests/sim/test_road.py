@@ -1,4 +1,5 @@
-"""Road profiles and reference waveforms (SPEC 2, SPEC 4): formulas, compiled kernel, checks."""
+"""Road profiles and reference waveforms (docs/physics.md §8, §15): formulas, compiled kernel,
+checks."""
 
 from __future__ import annotations
 
@@ -96,7 +97,8 @@ def test_step_ramps_to_height_and_holds() -> None:
     np.testing.assert_allclose(value, [0.0, 0.0, h / 2, h, h, h], rtol=1e-12, atol=1e-17)
     assert rate[2] == pytest.approx(h * math.pi / (2 * rise), rel=1e-12)  # steepest at mid-rise
     assert rate[0] == rate[4] == rate[5] == 0.0
-    assert road({"kind": "step", "height_m": h}).to_mapping()["rise_s"] == 0.01  # SPEC default
+    # the documented default (docs/physics.md §8)
+    assert road({"kind": "step", "height_m": h}).to_mapping()["rise_s"] == 0.01
 
 
 def test_chirp_instantaneous_frequency_from_zero_crossings() -> None:
@@ -332,7 +334,7 @@ def test_direct_construction_is_validated_too() -> None:
 
 def test_units_in_the_keys_and_spec_defaults() -> None:
     bump = road({"kind": "bump"})
-    assert bump.to_mapping() == THESIS_BUMP  # SPEC 2 defaults: the thesis's bump
+    assert bump.to_mapping() == THESIS_BUMP  # the defaults of docs/physics.md §8: the thesis's bump
     force = shape_from_mapping({"kind": "samples", "t_s": [0, 1], "values_N": [0, 20]},
                                field="controller.reference", unit="N", duration_s=1.0)
     assert force.to_mapping() == {"kind": "samples", "t_s": [0.0, 1.0], "values_N": [0.0, 20.0]}

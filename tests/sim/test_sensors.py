@@ -28,7 +28,8 @@ QUIET = Sensors(load_cell_noise_N=0.0, mains_pickup_N=0.0, transducer_noise_m=0.
 def test_ad620_gain_and_volts_per_newton() -> None:
     s = Sensors()
     assert s.amplifier_gain == pytest.approx(1 + 49400 / 499)  # ≈ 100
-    # 3 mV/V · 10 V over 1112 N, times G: ≈ 2.7 mV/N (hardware notes)
+    # 3 mV/V · 10 V over 1112 N (the LCCA-250 at 10 V excitation), times G (the AD620 at
+    # RG = 499 Ω): ≈ 2.7 mV/N
     assert s.load_cell_V_per_N == pytest.approx(0.03 / 1112 * (1 + 49400 / 499))
     assert s.adc_lsb_V == pytest.approx(20 / 65536)
 

@@ -31,7 +31,7 @@ def scenario(road: dict[str, Any], duration_s: float, **extra: Any) -> Any:
     return scenario_from_mapping({"road": road, "duration_s": duration_s, **extra})
 
 
-# -- an independent statement of SPEC 1.3 for the reference solution ----------------------
+# -- an independent statement of docs/physics.md §3 for the reference solution -----------
 
 def rig_rhs(m: Mechanics, road_velocity: Any, force: float = 0.0) -> Any:
     ms, mu, ks, kt = m.sprung_mass_kg, m.unsprung_mass_kg, m.suspension_stiffness_N_per_m, \
