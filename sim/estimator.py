@@ -55,11 +55,9 @@ but the prediction and the predicted measurement from the nonlinear rig (sim.pla
 
 (one RK4 step per NONLINEAR_STEP_S or less). Why: the linear model's damper is its viscous
 25 N·s/m, but the rig's damper Cd·tanh(ad·v/2) + cd·v has a slope of 550 N·s/m at v = 0, so
-near rest the linear filter reads the Coulomb force in the accelerations as a velocity.
-Measured on the bump with LQR on the estimate (10 s, a recomputation over the recorded
-trace): the linear filter's vs error over 0.5-1 s is 0.69 of the RMS of vs and it keeps a
-−6 mm/s bias at rest, which the LQR turns into a held force; the nonlinear prediction gives
-0.26 and no bias. The tests check the linear filter on the linear plant and this one on the
+near rest the linear filter reads the Coulomb force in the accelerations as a velocity
+(measured: docs/design/sim.md §The Kalman filter's prediction).
+The tests check the linear filter on the linear plant and this one on the
 nonlinear plant.
 """
 

@@ -129,9 +129,9 @@ def delay_margin(scenario: Scenario, rig: RigConfig, *, max_ticks: int,
     check_gains) is stable with every actuation delay 1 … d; 0 when it is unstable already
     one period late. A round trip rtt keeps the loop stable while delay_ticks_of(rtt, T) ≤ d,
     i.e. rtt < d·T. Each delay is checked (stability need not be monotonic in the delay),
-    one eigenvalue problem of size ~10 + d each, until the first unstable one (measured on
-    the development VM: 0.8-2 ms for the coil presets, 3.5 ms for 21 delays of a position
-    loop). None for a test without feedback gains (passive, open loop): no delay can make it
+    one eigenvalue problem of size ~10 + d each, until the first unstable one (timings:
+    docs/design/sim.md §The gain gate).
+    None for a test without feedback gains (passive, open loop): no delay can make it
     unstable."""
     top = validate.integer("max_ticks", max_ticks, 1, MAX_DELAY_TICKS)
     g = resolve_loop(scenario, rig, lqr_K, skyhook_c_sky_Nspm, force_pid, position_pid, 1)

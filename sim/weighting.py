@@ -116,11 +116,7 @@ def wk_filter(rate_hz: float) -> NDArray[np.float64]:
     the pre-warped section's response below Nyquist tends to 1 anyway, so leaving it out is
     the continuous limit. The sampled signal holds nothing above Nyquist to be band-limited.
 
-    Against the analog Wk over 0.5-80 Hz: within 0.35 % in magnitude and 0.3° in phase at
-    2000 Hz; 1.4 % and 1.2° at 1000 Hz; 5.7 % and 4.9° at 500 Hz (the bilinear map cramps
-    the top of the band towards Nyquist). Up to 16 Hz: within 0.1 % and 1.7° from 500 Hz
-    up. At 200 Hz and below the band above about 0.4·rate is lost and, without Hl, its
-    phase lag (13° at 16 Hz) is missing.
+    Its accuracy against the analog Wk, per rate: docs/design/sim.md §The Wk filter.
 
     ``rate_hz`` in [50, 100000] Hz. The design is cached per rate; each call returns a
     fresh copy (24 numbers), so a caller cannot alter the cache.
