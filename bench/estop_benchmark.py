@@ -47,8 +47,8 @@ from typing import Any
 import numpy as np
 from stream_benchmark import api, cpu_s, start_server  # the same server, call, CPU time
 
-from server import protocol
 from server.settings import Settings
+from wire import qcs1 as protocol
 
 LONG = {"scenario": {"name": "bench-estop", "duration_s": 60.0,
                      "road": {"kind": "sine", "amplitude_m": 0.002, "frequency_hz": 2.0}}}

@@ -37,7 +37,7 @@ from typing import Any
 from rig_benchmark import CHILDREN, BenchError, free_port, spawn, start_server, stop, wait_until
 from stream_benchmark import api
 
-from server import rigkey
+from wire import rigkey
 
 CASES = (("good", ()), ("delay-30", ("--delay-ms", "30")),
          ("drop-0.2", ("--drop", "0.2", "--seed", "11")),

@@ -40,8 +40,8 @@ from typing import Any
 
 from stream_benchmark import api  # the same loopback JSON call (this folder is on the path)
 
-from server import rigkey
 from sim.scenario import scenario_from_mapping
+from wire import rigkey
 
 ROOT = Path(__file__).resolve().parent.parent
 START_TIMEOUT_S = 120.0  # the first start after an edit of sim/ compiles (~30 s)

@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from server import protocol
+from wire import qcs1 as protocol
 
 ROOT = Path(__file__).resolve().parent.parent
 END_KINDS = ("finished", "stopped", "failed", "estop", "trip")

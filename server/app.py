@@ -145,7 +145,7 @@ async def _analysis_failed(request: Request, exc: Exception) -> JSONResponse:
 
 
 async def _stats_ticker(rig: Any, interval_s: float) -> None:
-    from server import protocol
+    from wire import qcs1 as protocol
 
     while True:
         await asyncio.sleep(interval_s)

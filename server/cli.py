@@ -29,7 +29,7 @@ from sim.bode import log_frequencies
 from sim.errors import DivergenceError, ParameterError
 from sim.linear import FloatArray
 from sim.lqr import DEFAULT_WEIGHTS, WEIGHT_SETS, LqrWeights
-from sim.params import RigConfig
+from sim.userinput import load_rig_file, number_or_text
 
 PROG = "quartercar"
 MAX_WORKERS = 256
@@ -80,28 +80,6 @@ def _lqr_options() -> _Parser:
     group.add_argument("--q-tire", metavar="Y", help="tire deflection weight [1/s⁴]")
     group.add_argument("--r-force", metavar="Z", help="actuator force weight [1/kg²]")
     return parent
-
-
-def number_or_text(text: str | None) -> Any:
-    """The text as an int or float if it reads as one, else unchanged for the validator
-    (None stays None: an option not given)."""
-    if text is None:
-        return None
-    for convert in (int, float):
-        try:
-            return convert(text)
-        except ValueError:
-            pass
-    return text
-
-
-def load_rig_file(path: str | None) -> RigConfig:
-    """The rig configuration of a TOML rig file, or the defaults when ``path`` is None."""
-    if path is None:
-        return RigConfig()
-    from server.tomlfile import read_toml
-
-    return RigConfig.from_mapping(read_toml(path, "rig_file"))
 
 
 def load_json_file(path: str, field: str) -> Any:
@@ -364,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="an origin (https://HOST[:PORT]) whose pages may change state "
                        "besides the server's own (repeatable; or QUARTERCAR_ALLOWED_ORIGINS)")
 
-    from server.agent.cli import add_agent_parser  # it imports this module: deferred
+    from agent.cli import add_agent_parser  # the one import of the agent: its subcommand
 
     add_agent_parser(add)
     return parser
@@ -389,7 +367,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise ParameterError(where, str(first["msg"]).removeprefix("Value error, ")) from exc
     load_rig_file(args.rig_file)  # a bad rig file is one line here, not a traceback later
     if settings.rig != "sim":  # the same for the rig key (made here on first use)
-        from server import rigkey
+        from wire import rigkey
 
         try:
             rigkey.load(settings.rig_key_file, on_create=lambda path: print(

@@ -43,12 +43,12 @@ import numpy as np
 
 from server.linkhealth import LinkHealth, LinkTrip
 from server.riglink import RigLink, RigLinkError
-from server.rigprotocol import Sample
 from sim.gate import check_gains, delay_margin, delay_ticks_of
 from sim.params import RigConfig
 from sim.pid import PidGains
 from sim.rigloop import MeasuredLoop
 from sim.scenario import Scenario
+from wire.qcr2 import Sample
 
 FINAL_COMMANDS = 3
 PROBE_COMMANDS = 50

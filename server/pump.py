@@ -26,10 +26,10 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from server import protocol
 from server.hub import StreamHub
 from server.recorder import Recorder
 from server.worker import Event, LoopStats, LoopWorker, Rows, RunEnded, RunStarted
+from wire import qcs1 as protocol
 
 log = logging.getLogger("quartercar.pump")
 

@@ -18,7 +18,6 @@ from typing import Any
 
 from fastapi import HTTPException, Request
 
-from server import rigkey
 from server.hub import StreamHub
 from server.pump import Pump
 from server.recorder import Recorder, StorageFailure, StorageUnavailableError
@@ -36,6 +35,7 @@ from server.worker import (
 from sim.errors import ParameterError
 from sim.params import RigConfig
 from sim.scenario import Scenario, scenario_from_mapping
+from wire import rigkey
 
 
 class Rig:

@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from server import rigprotocol as rp
 from server.lateness import Lateness
-from server.rigsession import Refused, ServerSession
 from sim.calibration import RIG_CHANNELS, Calibration
+from wire import qcr2 as rp
+from wire.rigsession import Refused, ServerSession
 
 SEND_RING = 4096
 """Send times kept for round trips (a sample answering an older command is not timed)."""

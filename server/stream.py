@@ -20,10 +20,10 @@ import time
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from server import protocol
 from server.auth import websocket_token_ok
 from server.ratelimit import CLOSE_CODE, CLOSE_REASON, MessageLimit, Verdict
 from server.rig import Rig
+from wire import qcs1 as protocol
 
 router = APIRouter()
 

@@ -106,7 +106,6 @@ import numpy as np
 from server.lateness import Lateness
 from server.netrun import LinkRefusedError, NetworkRun
 from server.pipes import Inbox, Outbox
-from server.realtime import set_realtime_priority
 from server.riglink import RigLink, RigLinkError, parse_rig_url
 from sim import validate
 from sim.calibration import Calibration
@@ -117,6 +116,7 @@ from sim.pid import PidGains
 from sim.rigloop import MeasuredLoop, check_rig_scenario
 from sim.scenario import Scenario, scenario_from_mapping
 from sim.simulator import Simulator, Trace, metrics_of
+from wire.realtime import set_realtime_priority
 
 PACES = ("realtime", "fast")
 GAIN_LOOPS = ("force_pid", "position_pid", "lqr", "skyhook")

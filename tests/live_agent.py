@@ -23,9 +23,9 @@ from typing import Any
 
 from live_server import ROOT, child_environment, session_folder
 
-from server import rigkey
-from server.rigprotocol import Command, Hello, Sample
-from server.rigsession import Refused, ServerSession
+from wire import rigkey
+from wire.qcr2 import Command, Hello, Sample
+from wire.rigsession import Refused, ServerSession
 
 PREFIX: list[str] = []
 
@@ -117,7 +117,7 @@ class Agent:
 
 class Client:
     """The server's end of qcr2 on a loopback socket of its own, for tests that play the
-    server: a session (server.rigsession.ServerSession) under ``key``, commands, samples."""
+    server: a session (wire.rigsession.ServerSession) under ``key``, commands, samples."""
 
     def __init__(self, port: int, key: bytes) -> None:
         self.agent = ("127.0.0.1", port)

@@ -26,9 +26,9 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from live_server import Server
 
-from server import protocol
 from server.frontend import UPLOT_MISSING, mount_frontend
 from sim.simulator import COLUMNS
+from wire import qcs1 as protocol
 
 pytestmark = pytest.mark.browser
 

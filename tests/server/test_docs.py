@@ -13,9 +13,9 @@ from typing import Any
 import pytest
 
 from server.app import create_app
-from server.protocol import EVENT_KINDS
 from server.settings import Settings
 from server.store import STATUSES
+from wire.qcs1 import EVENT_KINDS
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "api.md"
 SPEC_STATUSES = ("queued", "running", "finished", "stopped", "estopped", "failed", "interrupted")

@@ -22,8 +22,8 @@ from live_server import Server
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server import protocol
 from server.settings import Settings
+from wire import qcs1 as protocol
 
 pytestmark = pytest.mark.slow
 BODE_CLIENTS = 45

@@ -18,11 +18,11 @@ import pytest
 from live_server import Server, serving
 from websockets.sync.client import ClientConnection
 
-from server import protocol
 from server.tracecsv import write_trace_csv
 from sim.presets import preset
 from sim.scenario import scenario_from_mapping
 from sim.simulator import COLUMNS, simulate
+from wire import qcs1 as protocol
 
 pytestmark = pytest.mark.slow
 

@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 from live_server import Server, serving
 
-from server import protocol
 from server.tracecsv import write_trace_csv
 from sim.presets import preset
 from sim.scenario import scenario_from_mapping
 from sim.simulator import COLUMNS, simulate
+from wire import qcs1 as protocol
 
 pytestmark = pytest.mark.slow
 

@@ -15,14 +15,14 @@ from typing import Any
 
 import pytest
 
-from server import rigprotocol as rp
 from server.netrun import PROBE_COMMANDS, LinkRefusedError, NetworkRun
 from server.riglink import RigLink
-from server.rigsession import Accepted, AgentSessions, Offered
 from sim.calibration import RIG_CHANNELS, Calibration
 from sim.params import Link, RigConfig
 from sim.presets import preset
 from sim.scenario import Scenario, scenario_from_mapping
+from wire import qcr2 as rp
+from wire.rigsession import Accepted, AgentSessions, Offered
 
 REST = (0, 16384, 16384, 0, 0)  # 0 N, mid-travel, mid-travel, 0 m/s², 0 m/s²
 KEY = bytes(range(32))

@@ -28,9 +28,9 @@ from live_agent import Agent, Client
 from live_server import Server
 from rig_runs import link_event, start, trace, wait_end
 
-from server import rigkey
-from server.rigprotocol import Command, HelloRequest, Sample, encode
 from sim.presets import preset
+from wire import rigkey
+from wire.qcr2 import Command, HelloRequest, Sample, encode
 
 pytestmark = pytest.mark.slow
 

@@ -13,11 +13,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from server import rigprotocol as rp
 from server.riglink import RigLink, RigLinkError, parse_rig_url
-from server.rigsession import Accepted, AgentSessions, Offered
 from sim.calibration import RIG_CHANNELS, Calibration
 from sim.params import RigConfig
+from wire import qcr2 as rp
+from wire.rigsession import Accepted, AgentSessions, Offered
 
 CAL = Calibration.of(RigConfig().sensors)
 REST = (0, 16384, 16384, 0, 0)  # 0 N, mid-travel, mid-travel, 0 m/s², 0 m/s²

@@ -29,15 +29,15 @@ import pytest
 from live_agent import Client, make_key_file
 from live_server import child_environment
 
-from server import rigkey
-from server.agent.cli import add_agent_parser
-from server.agent.core import LOG_STATES, Counters, run_agent
-from server.agent.faults import Faults
-from server.agent.virtual import VirtualBackend
+from agent.cli import add_agent_parser
+from agent.core import LOG_STATES, Counters, run_agent
+from agent.faults import Faults
+from agent.virtual import VirtualBackend
 from server.cli import main
-from server.rigprotocol import Hello, Sample, encode
 from sim.calibration import FORCE, RIG_CHANNELS, ZSUSP, ZT, Calibration
 from sim.params import RigConfig
+from wire import rigkey
+from wire.qcr2 import Hello, Sample, encode
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "agents.md"

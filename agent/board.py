@@ -14,12 +14,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from server.rigprotocol import ADC_RANGE_V_MAX, CHANNEL_NAME, MAX_CHANNELS
-from server.tomlfile import read_toml
 from sim import validate
 from sim.calibration import RIG_CHANNELS
 from sim.errors import ParameterError
 from sim.params import Sensors
+from sim.userinput import read_toml
+from wire.qcr2 import ADC_RANGE_V_MAX, CHANNEL_NAME, MAX_CHANNELS
 
 PERIOD_NS_MIN = 50_000
 """20 kHz: the MD10C's highest PWM frequency."""

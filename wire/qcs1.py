@@ -1,4 +1,5 @@
-"""The live stream protocol "qcs1" of WebSocket /api/stream (SPEC 8), as pure encode/decode.
+"""The live stream protocol "qcs1" of WebSocket /api/stream, as pure encode/decode
+(docs/stream-protocol.md).
 
 Sans-I/O, like the ``websockets`` library's protocol core or Foxglove's ws-protocol: no
 socket, no event loop, no web framework. The server, the tests and a Python client all use
@@ -58,7 +59,7 @@ EVENT_KINDS: tuple[str, ...] = ("gain_change", "stopped", "estop", "trip", "fini
 RUN_STATUSES: tuple[str, ...] = (
     "queued", "running", "finished", "stopped", "estopped", "failed", "interrupted",
 )  # fmt: skip
-"""The run statuses of SPEC 7."""
+"""The run statuses of docs/api.md."""
 STATS_LOOP_KEYS: tuple[str, ...] = (
     "rate_hz", "ticks", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns",
 )  # fmt: skip

@@ -1,4 +1,4 @@
-"""Sessions of the rig link (server/rigsession.py), both ends in memory on a fake clock: the
+"""Sessions of the rig link (wire/rigsession.py), both ends in memory on a fake clock: the
 handshake, tags, replays, foreign senders, offers, sequence windows across the wrap."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from server import rigprotocol as rp
-from server.rigsession import (
+from wire import qcr2 as rp
+from wire.rigsession import (
     MAX_OFFERS,
     OFFER_TTL_NS,
     SESSION_SPAN,

@@ -1,7 +1,7 @@
 """The rig I/O protocol qcr2: byte layout, tags, round trips, garbage, sequence numbers, the doc.
 
 Expected bytes are built here with struct.pack and hmac from docs/rig-protocol.md's tables,
-independently of server.rigprotocol's Struct objects. ``python tests/server/test_rigprotocol.py``
+independently of wire.qcr2's Struct objects. ``python tests/wire/test_qcr2.py``
 prints the doc's worked examples (the doc test checks they are there).
 """
 
@@ -21,9 +21,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from server import rigprotocol as rp
-from server import rigsession
-from server.rigprotocol import (
+from wire import qcr2 as rp
+from wire import rigsession
+from wire.qcr2 import (
     Command,
     Hello,
     HelloRequest,

@@ -1,5 +1,5 @@
 """Fault injection of the rig agent: a bad link or a hung board on demand (docs/agents.md
-§Fault injection). Validated here; server.agent.core applies it."""
+§Fault injection). Validated here; agent.core applies it."""
 
 from __future__ import annotations
 

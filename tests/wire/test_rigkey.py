@@ -1,4 +1,4 @@
-"""The rig key file (server/rigkey.py) and the CLIs reading it: the default place, made on
+"""The rig key file (wire/rigkey.py) and the CLIs reading it: the default place, made on
 first use with mode 0600, a named file must exist, open or malformed files refused with one
 line naming the file (exit code 2). Every test has its own XDG_CONFIG_HOME (conftest)."""
 
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from server import rigkey
 from server.cli import main
+from wire import rigkey
 
 
 def test_the_default_place_follows_xdg_config_home(tmp_path: Path) -> None:

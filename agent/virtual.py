@@ -19,11 +19,11 @@ suspension_travel_limit_m: while the true |zsusp| is beyond it, readings say lim
 
 from __future__ import annotations
 
-from server.agent.core import Reading
-from server.rigprotocol import Truth
+from agent.core import Reading
 from sim.calibration import RIG_CHANNELS
 from sim.params import RigConfig
 from sim.virtualrig import VirtualRig
+from wire.qcr2 import Truth
 
 SETTLED_S = 10.0
 """Longest gap [s] integrated with the driver open; longer ones are integrated as this."""

@@ -8,7 +8,7 @@
 server.cli registers it (add_agent_parser) and is its error boundary: a bad option, an
 unreadable file or a port in use ends with exit code 2 and one line naming the option and
 the accepted range. The options and files are checked first, then the rig key is read (or
-made at its default place on first use: server.rigkey), then the backend is built, and the
+made at its default place on first use: wire.rigkey), then the backend is built, and the
 backend before the port is bound.
 """
 
@@ -18,12 +18,12 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from server import rigkey
-from server.agent.core import MAX_WATCHDOG_MS, Backend, run_agent
-from server.agent.faults import Faults
-from server.cli import load_rig_file, number_or_text
+from agent.core import MAX_WATCHDOG_MS, Backend, run_agent
+from agent.faults import Faults
 from sim import validate
 from sim.errors import ParameterError
+from sim.userinput import load_rig_file, number_or_text
+from wire import rigkey
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 9100
@@ -86,11 +86,11 @@ def _backend(args: argparse.Namespace, seed: int) -> Callable[[], Backend]:
         if args.rig_file is not None:
             raise ParameterError("rig_file", "applies to --virtual only (a board's channels "
                                  "and limits are in its BOARD.toml)")
-        from server.agent.sysfs import SysfsBackend, load_board
+        from agent.sysfs import SysfsBackend, load_board
 
         board = load_board(args.sysfs)
         return lambda: SysfsBackend(board)
-    from server.agent.virtual import VirtualBackend
+    from agent.virtual import VirtualBackend
 
     rig = load_rig_file(args.rig_file)
     return lambda: VirtualBackend(rig, seed=seed, truth=not args.no_truth)

@@ -15,7 +15,7 @@ as the server's rig file [sensors]): counts = ⌊u/LSB + ½⌋ clipped to the co
 LSB = 2·adc_range_V/2^adc_bits, the rounding of sim.calibration.Calibration.to_counts.
 
 Every board path is absolute in the board's namespace and prefixed by ``root`` (default
-"/"; the board file: server/agent/board.py), so the tests run against a fake tree in a
+"/"; the board file: agent/board.py), so the tests run against a fake tree in a
 temporary folder. A write opens the file, writes ASCII decimal plus "\\n" and closes it, as
 ``echo`` does; a value is written only when it changes (sysfs writes cost time at 1 kHz),
 and re-written after any failure.
@@ -28,7 +28,7 @@ import math
 import os
 import re
 
-from server.agent.board import (
+from agent.board import (
     BoardConfig,
     ChannelConfig,
     DirectionConfig,
@@ -37,7 +37,7 @@ from server.agent.board import (
     board_from_mapping,
     load_board,
 )
-from server.agent.core import Reading
+from agent.core import Reading
 from sim.errors import ParameterError
 
 __all__ = ["BoardConfig", "ChannelConfig", "DirectionConfig", "LimitInput", "PwmConfig",

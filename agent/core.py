@@ -2,7 +2,7 @@
 
 The server owns the clock (docs/rig-protocol.md): one Command per control tick, answered by
 one Sample; a hello request is answered with a Hello offering a session. The agent drives
-for one authenticated session only (server.rigsession.AgentSessions decides what a datagram
+for one authenticated session only (wire.rigsession.AgentSessions decides what a datagram
 is). It sleeps in select() until a datagram or a timer (watchdog, delayed send, injected
 stall) is due. A Backend does the I/O; one clock everywhere, time.monotonic_ns() (now_s [s]
 for the backend).
@@ -32,9 +32,10 @@ from typing import IO, Any, Protocol
 
 import numpy as np
 
-from server.agent.faults import Faults
-from server.realtime import set_realtime_priority
-from server.rigprotocol import (
+from agent.faults import Faults
+from sim import validate
+from sim.errors import ParameterError
+from wire.qcr2 import (
     NONCE_SIZE,
     WATCHDOG_MS_MAX,
     Command,
@@ -43,9 +44,8 @@ from server.rigprotocol import (
     Sample,
     Truth,
 )
-from server.rigsession import AgentSessions, Offered, Refused
-from sim import validate
-from sim.errors import ParameterError
+from wire.realtime import set_realtime_priority
+from wire.rigsession import AgentSessions, Offered, Refused
 
 IDLE_POLL_S = 0.05
 """Longest sleep [s] with no timer due: how soon a signal or stop_event is noticed."""
@@ -81,7 +81,7 @@ class Backend(Protocol):
     channels. now_s [s] is the agent's monotonic clock, non-decreasing between calls."""
 
     kind: str
-    """"virtual" or "sysfs" (server.rigprotocol.AGENT_KINDS)."""
+    """"virtual" or "sysfs" (wire.qcr2.AGENT_KINDS)."""
     channels: tuple[str, ...]
     """Channel names for the hello, e.g. sim.calibration.RIG_CHANNELS."""
     adc_bits: int
@@ -145,13 +145,13 @@ def run_agent(backend: Backend, host: str, port: int, *, key: bytes, faults: Fau
               max_watchdog_ms: int = MAX_WATCHDOG_MS) -> int:
     """Serve qcr2 on UDP (host, port) until SIGTERM, SIGINT or stop_event; 0 when stopped.
 
-    ``key``: the shared rig key (server.rigkey), 32 bytes. ``max_watchdog_ms``: the longest
+    ``key``: the shared rig key (wire.rigkey), 32 bytes. ``max_watchdog_ms``: the longest
     watchdog a command may set, 1-1000 (a command asking for more gets this).
 
     Takes ownership of ``backend``: it is closed (duty 0, driver disabled) whatever ends the
     loop. Signal handlers are installed only when called from the main thread. A port that
     cannot be bound is a ParameterError of "port" (or "host"). ``realtime``: ask for
-    SCHED_FIFO (server.realtime) where the OS permits it: the agent sleeps between commands,
+    SCHED_FIFO (wire.realtime) where the OS permits it: the agent sleeps between commands,
     and at normal priority a busy machine wakes it late (measured on loopback with the
     server's loop at real-time priority: 13-23 % of ticks without a fresh sample, against
     0.3 % with it); the listening line says whether it got it.

@@ -1,4 +1,4 @@
-"""The sysfs board agent (server/agent/board.py, server/agent/sysfs.py) against a fake sysfs tree.
+"""The sysfs board agent (agent/board.py, agent/sysfs.py) against a fake sysfs tree.
 
 The fake tree holds the attribute files a kernel would show (docs/board-agent.md, "The fake
 tree of the tests"); it does not emulate the kernel: a test writes what the ADC "reads" and
@@ -24,15 +24,15 @@ import numpy as np
 import pytest
 from live_agent import Client
 
-from server.agent import board as board_file
-from server.agent import sysfs
-from server.agent.core import Reading, run_agent
-from server.agent.faults import Faults
-from server.agent.sysfs import SysfsBackend, board_from_mapping, load_board
-from server.rigprotocol import Hello, Sample
+from agent import board as board_file
+from agent import sysfs
+from agent.core import Reading, run_agent
+from agent.faults import Faults
+from agent.sysfs import SysfsBackend, board_from_mapping, load_board
 from sim.calibration import RIG_CHANNELS, Calibration
 from sim.errors import ParameterError
 from sim.params import Sensors
+from wire.qcr2 import Hello, Sample
 
 REPO = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))

@@ -1,7 +1,7 @@
 """Sessions of the rig link (qcr2): keys, the handshake and replay refusal, at both ends. Pure.
 
 No socket, no clock, no file: datagrams and times in, decisions out (docs/rig-protocol.md
-§Sessions). With K the shared key (server.rigkey), Ns and Na fresh random nonces:
+§Sessions). With K the shared key (wire.rigkey), Ns and Na fresh random nonces:
 
     server (ServerSession)                          agent (AgentSessions)
     HelloRequest(Ns), tagged under request_key(K)  ->  an offer: Na, S = session_key(K, Ns, Na)
@@ -23,10 +23,10 @@ import secrets
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from server import rigprotocol as rp
+from wire import qcr2 as rp
 
 KEY_SIZE = 32
-"""Bytes of the shared key (server.rigkey stores it as 64 hex digits)."""
+"""Bytes of the shared key (wire.rigkey stores it as 64 hex digits)."""
 REASONS = ("garbage", "unauthenticated", "wrong_session", "old")
 """Why a datagram is refused: it does not decode (or is not for this end); its tag does not
 match; its session is not open here; its sequence number is not newer than the newest one

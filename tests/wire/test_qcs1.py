@@ -1,6 +1,7 @@
-"""The live stream protocol qcs1 (SPEC 8): byte layout, round trips, garbage, JSON messages.
+"""The live stream protocol qcs1 (docs/stream-protocol.md): byte layout, round trips, garbage,
+JSON messages.
 
-The expected bytes are built here with struct.pack, independently of server.protocol; the
+The expected bytes are built here with struct.pack, independently of wire.qcs1; the
 doc is checked against the module (message types, channels, the worked example, and its
 JavaScript decoder when node is at hand).
 """
@@ -24,8 +25,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from server import protocol
-from server.protocol import (
+from wire import qcs1 as protocol
+from wire.qcs1 import (
     EVENT_KINDS,
     HEADER_SIZE,
     MESSAGE_TYPES,
@@ -53,7 +54,8 @@ CLIENT = {"id": 1, "frames_sent": 75, "frames_dropped": 2}
 
 
 def packed(run_id: int, first: int, columns: list[list[float]]) -> bytes:
-    """A frame written from SPEC 8 alone: header fields, then each channel's samples."""
+    """A frame written from docs/stream-protocol.md alone: header fields, then each channel's
+    samples."""
     n_channels, n_samples = len(columns), len(columns[0])
     values = [v for column in columns for v in column]
     return (
