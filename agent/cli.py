@@ -18,8 +18,9 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from agent.core import MAX_WATCHDOG_MS, Backend, run_agent
+from agent.backend import Backend
 from agent.faults import Faults
+from agent.loop import MAX_WATCHDOG_MS, run_agent
 from sim import validate
 from sim.errors import ParameterError
 from sim.userinput import load_rig_file, number_or_text

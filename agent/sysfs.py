@@ -28,6 +28,7 @@ import math
 import os
 import re
 
+from agent.backend import Reading
 from agent.board import (
     BoardConfig,
     ChannelConfig,
@@ -37,7 +38,6 @@ from agent.board import (
     board_from_mapping,
     load_board,
 )
-from agent.core import Reading
 from sim.errors import ParameterError
 
 __all__ = ["BoardConfig", "ChannelConfig", "DirectionConfig", "LimitInput", "PwmConfig",
@@ -85,7 +85,7 @@ def _read_number(name: str, path: str) -> float:
 
 
 class SysfsBackend:
-    """The agent core's Backend for a Linux board; the write sequences: docs/board-agent.md.
+    """The agent's Backend (agent.backend) for a Linux board; its writes: docs/board-agent.md.
 
     Setup (in __init__) reads scale/offset once, exports and configures the PWM and the DIR
     line, leaving duty_cycle 0 and enable 0; a failure raises ParameterError naming the key.

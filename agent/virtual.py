@@ -19,7 +19,7 @@ suspension_travel_limit_m: while the true |zsusp| is beyond it, readings say lim
 
 from __future__ import annotations
 
-from agent.core import Reading
+from agent.backend import Reading
 from sim.calibration import RIG_CHANNELS
 from sim.params import RigConfig
 from sim.virtualrig import VirtualRig

@@ -30,8 +30,8 @@ from live_agent import Client, make_key_file
 from live_server import child_environment
 
 from agent.cli import add_agent_parser
-from agent.core import LOG_STATES, Counters, run_agent
 from agent.faults import Faults
+from agent.loop import LOG_STATES, Counters, run_agent
 from agent.virtual import VirtualBackend
 from server.cli import main
 from sim.calibration import FORCE, RIG_CHANNELS, ZSUSP, ZT, Calibration
@@ -47,6 +47,13 @@ Line = tuple[float, dict[str, Any]]  # arrival time on this test's clock, the JS
 Message = Hello | Sample
 KEY_FILE = make_key_file()
 KEY = rigkey.read(KEY_FILE)
+NS_PER_MS = 1_000_000
+DELAY_NS = 20 * NS_PER_MS
+"""--delay-ms 20 of the delay test [ns]."""
+CLOCK_SLACK_NS = 1_000
+"""time.monotonic()'s float seconds against monotonic_ns() [ns]: a lower bound's margin."""
+LOG_T_SLACK_S = 2e-6
+"""The log's "t" is rounded to the µs: two of them differ by up to 1 µs more or less."""
 
 
 def free_udp_port() -> int:
@@ -400,11 +407,13 @@ def test_delay_sends_every_datagram_late_without_blocking() -> None:
     try:
         agent.start()
         client.request()
-        requested = time.monotonic()
-        assert isinstance(client.recv(), Hello)
-        # at least the 20 ms, less the time between the agent's receipt and this test's
-        # stamp taken after its send returned (measured: up to 0.11 ms on a busy machine)
-        assert time.monotonic() - requested >= 0.019  # the hello too leaves late
+        hello = client.recv()
+        assert isinstance(hello, Hello)
+        # causal bounds on the one monotonic clock of this machine: a datagram stamped by the
+        # agent at T leaves at T + 20 ms or later, so it is here later still (how much later
+        # is the scheduler's: a benchmark figure; agent.faults.DelayLine's own test shows the
+        # queue's timing on a fake clock)
+        assert time.monotonic_ns() - hello.timestamp_ns >= DELAY_NS  # the hello too is late
         received = []
         for _ in paced(0.005, 0.1):
             client.send()
@@ -412,9 +421,7 @@ def test_delay_sends_every_datagram_late_without_blocking() -> None:
         received += client.collect(quiet_s=0.15)
         got = samples(received)
         assert [s.command_seq for _, s in got] == list(range(2, 22))
-        latency = [t - client.sent_at[s.command_seq] for t, s in got]
-        assert min(latency) >= 0.019  # s: 20 ms, less the stamp's slack (above)
-        assert max(latency) - min(latency) < 0.38  # one queue, not 20 ms per datagram in turn
+        assert all(round(t * 1e9) - s.timestamp_ns >= DELAY_NS - CLOCK_SLACK_NS for t, s in got)
         assert agent.terminate()[0] == 0
     finally:
         client.close()
@@ -428,23 +435,24 @@ def test_a_stall_freezes_the_agent_once_then_the_watchdog_notices() -> None:
         agent.start()
         client.hello()
         received = []
-        start = time.monotonic()
         for _ in paced(0.001, 0.6):
             client.send(0.1, enable=True)
             received += client.collect()
         client.send()
         received += client.collect(quiet_s=0.1)
         got = samples(received)
-        times = np.array([t for t, _ in got])
-        gaps = np.diff(times)
-        widest = int(np.argmax(gaps))
-        assert gaps[widest] >= 0.09  # s: the 100 ms stall (the log below says it came once)
-        assert times[widest] - start >= 0.15
+        # the agent's stamps (its clock): the frozen 100 ms lie between two samples
+        stamps = np.array([s.timestamp_ns for _, s in got])
+        widest = int(np.argmax(np.diff(stamps)))
+        assert stamps[widest + 1] - stamps[widest] >= 100 * NS_PER_MS
         after = got[widest + 1][1]
         assert after.watchdog_tripped  # the watchdog found the 100 ms gap after the stall
         states = [agent.wait_for(s)[1] for s in ("stall", "stall", "watchdog_trip",
                                                  "commanding")]
         assert (states[0]["phase"], states[0]["stall_ms"]) == ("start", 100.0)
+        # the session's first command scheduled the stall
+        session = next(line for _, line in agent.seen if line["state"] == "session")
+        assert states[0]["t"] - session["t"] >= 0.2 - LOG_T_SLACK_S
         assert states[1]["phase"] == "end" and states[1]["stalled_ms"] >= 100.0
         assert 50 <= states[1]["counters"]["stalled"] <= 150  # commands sent meanwhile
         assert states[2]["since_ms"] >= 100.0

@@ -26,8 +26,9 @@ from live_agent import Client
 
 from agent import board as board_file
 from agent import sysfs
-from agent.core import Reading, run_agent
+from agent.backend import Reading
 from agent.faults import Faults
+from agent.loop import run_agent
 from agent.sysfs import SysfsBackend, board_from_mapping, load_board
 from sim.calibration import RIG_CHANNELS, Calibration
 from sim.errors import ParameterError

@@ -1,25 +1,21 @@
-"""The rig agent's loop: qcr2 commands in, one sample out per valid command, and its safety.
+"""The rig agent's UDP loop: qcr2 commands in, one sample out per valid command.
 
 The server owns the clock (docs/rig-protocol.md): one Command per control tick, answered by
 one Sample; a hello request is answered with a Hello offering a session. The agent drives
 for one authenticated session only (wire.rigsession.AgentSessions decides what a datagram
 is). It sleeps in select() until a datagram or a timer (watchdog, delayed send, injected
-stall) is due. A Backend does the I/O; one clock everywhere, time.monotonic_ns() (now_s [s]
-for the backend).
+stall) is due. One clock everywhere, time.monotonic_ns() (now_s [s] for the backend).
 
-Safety (docs/agents.md, docs/safety.md): CMD_ESTOP and a reading's limit_tripped cut the
-driver (the limit latches until a command with CMD_ENABLE clear finds it clear); the
-watchdog, armed by every command that leaves the driver enabled, cuts it min(watchdog_ms,
-max_watchdog_ms) after the last valid command and the answer to the next one carries
-ST_WATCHDOG_TRIPPED. Refused datagrams (garbage, unauthenticated, of another session, old)
-are counted and ignored: no answer, no watchdog feed, no effect on the backend. The log: one
-JSON object per line per state change.
+This module only wires: what the actuator must be is agent.safety's (the watchdog, the limit
+latch, the e-stop: docs/agents.md §Safety, docs/safety.md), the fault injection's timing
+agent.faults', the rig's I/O the Backend's (agent.backend). Refused datagrams (garbage,
+unauthenticated, of another session, old) are counted and ignored: no answer, no watchdog
+feed, no effect on the backend. The log: one JSON object per line per state change.
 """
 
 from __future__ import annotations
 
 import errno
-import heapq
 import json
 import select
 import signal
@@ -28,22 +24,14 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from types import FrameType
-from typing import IO, Any, Protocol
+from typing import IO, Any
 
-import numpy as np
-
-from agent.faults import Faults
+from agent.backend import Backend
+from agent.faults import DelayLine, Faults, Injector
+from agent.safety import Mode, Safety, Verdict
 from sim import validate
 from sim.errors import ParameterError
-from wire.qcr2 import (
-    NONCE_SIZE,
-    WATCHDOG_MS_MAX,
-    Command,
-    Hello,
-    RigProtocolError,
-    Sample,
-    Truth,
-)
+from wire.qcr2 import NONCE_SIZE, WATCHDOG_MS_MAX, Command, Hello, RigProtocolError, Sample
 from wire.realtime import set_realtime_priority
 from wire.rigsession import AgentSessions, Offered, Refused
 
@@ -61,40 +49,6 @@ LOG_STATES = ("listening", "session", "commanding", "idle", "estop", "limit_trip
 NS_PER_S = 1_000_000_000
 NS_PER_MS = 1_000_000
 _SEQ_MOD = 2**32
-
-
-@dataclass(frozen=True)
-class Reading:
-    """What a backend read: counts [ADC codes], one per channel in `channels` order."""
-
-    counts: tuple[int, ...]
-    stale: bool = False
-    """No fresh conversion since the last reading: the counts repeat old values."""
-    limit_tripped: bool = False
-    """A hardware or agent-side limit cut the actuator (end stop, driver fault)."""
-    truth: Truth | None = None
-    """Simulation truth, virtual rig only."""
-
-
-class Backend(Protocol):
-    """The rig's I/O behind the agent: one actuator (duty, enable), optionally a road, ADC
-    channels. now_s [s] is the agent's monotonic clock, non-decreasing between calls."""
-
-    kind: str
-    """"virtual" or "sysfs" (wire.qcr2.AGENT_KINDS)."""
-    channels: tuple[str, ...]
-    """Channel names for the hello, e.g. sim.calibration.RIG_CHANNELS."""
-    adc_bits: int
-    adc_range_V: float
-
-    def actuate(self, now_s: float, duty: float, enabled: bool, road_m: float | None) -> None:
-        """From now_s on: drive `duty` in [-1, 1] with the driver enabled, or (enabled False)
-        zero duty with the driver disabled. road_m: road setpoint [m] or None (leave it)."""
-
-    def read(self, now_s: float) -> Reading: ...
-
-    def close(self) -> None:
-        """Zero duty, driver disabled, release resources."""
 
 
 @dataclass
@@ -202,29 +156,13 @@ class _Agent:
         self._faults = faults
         self._out = log
         self.counters = Counters()
-        rng_in, rng_out = (np.random.default_rng(s)
-                           for s in np.random.SeedSequence(faults.seed).spawn(2))
-        self._rng_in = rng_in if faults.drop > 0 else None
-        self._rng_out = rng_out if faults.drop > 0 else None
-        self._delay_ns = round(faults.delay_ms * NS_PER_MS)
-        self._queue: list[tuple[int, int, bytes, Any]] = []  # (due, order, datagram, peer)
-        self._queued = 0
+        self._inject = Injector(faults)
+        self._queue: DelayLine[tuple[bytes, Any]] = DelayLine(self._inject.delay_ns)
         self._seq = 0
         self._sessions = sessions
-        self._max_watchdog_ms = max_watchdog_ms
+        self._safety = Safety(max_watchdog_ms)
         self._peer: Any = None
-        self._mode = "listening"
-        self._estopped = False
-        self._limit_latched = False
-        self._driver_enabled = False
-        self._trip_to_report = False
-        self._deadline: int | None = None
-        self._watchdog_ms = 0
-        self._last_valid = 0
-        self._stall_due: int | None = None
-        self._stall_after_ns = (None if faults.stall_after_s is None
-                                else round(faults.stall_after_s * NS_PER_S))
-        self._stall_ns = 0 if faults.stall_ms is None else round(faults.stall_ms * NS_PER_MS)
+        self._mode = Mode.LISTENING
         self._stop_reason: str | None = None
         try:  # what the backend declares, checked once: a bad description fails here
             self._hello(0, 0, 1, bytes(NONCE_SIZE))
@@ -244,7 +182,7 @@ class _Agent:
         self._log("listening", host=host, port=self._sock.getsockname()[1], agent=b.kind,
                   channels=list(b.channels), adc_bits=b.adc_bits, adc_range_V=b.adc_range_V,
                   faults=asdict(self._faults), realtime_priority=realtime,
-                  max_watchdog_ms=self._max_watchdog_ms)
+                  max_watchdog_ms=self._safety.max_watchdog_ms)
 
     def log_stopped(self, reason: str) -> None:
         self._log("stopped", reason=reason, unsent=len(self._queue),
@@ -268,15 +206,14 @@ class _Agent:
             if self._stop_reason is not None:
                 return self._stop_reason
             now = _clock()
-            if self._stall_due is not None and now >= self._stall_due:
+            if self._inject.stall_due(now):
                 self._stall(stop_event)
                 continue
             self._check_watchdog(now)
-            while self._queue and self._queue[0][0] <= now:
-                _, _, data, peer = heapq.heappop(self._queue)
+            for data, peer in self._queue.take_due(now):
                 self._sendto(data, peer)
-            due = [t for t in (self._deadline, self._stall_due,
-                               self._queue[0][0] if self._queue else None) if t is not None]
+            due = [t for t in (self._safety.deadline_ns, self._inject.stall_at,
+                               self._queue.next_due) if t is not None]
             timeout = min([IDLE_POLL_S, *((t - now) / NS_PER_S for t in due)])
             readable, _, _ = select.select([self._sock], [], [], max(timeout, 0.0))
             if readable:
@@ -292,7 +229,7 @@ class _Agent:
 
     def _on_datagram(self, data: bytes, peer: Any, now: int) -> None:
         self._check_watchdog(now)  # a deadline that passed before this datagram trips first
-        if self._rng_in is not None and self._rng_in.random() < self._faults.drop:
+        if self._inject.drop_in():
             self.counters.dropped_in += 1
             return
         decision = self._sessions.receive(data, now)
@@ -312,66 +249,56 @@ class _Agent:
         self._apply(decision.command, peer, now, new_session=decision.opened is not None)
 
     def _apply(self, cmd: Command, peer: Any, now: int, *, new_session: bool) -> None:
-        """Drive the backend as the command says, read it, answer (module doc, safety)."""
+        """Drive the backend as the safety machine says, read it, answer (agent.safety)."""
         self.counters.commands += 1
-        self._last_valid = now
-        if self._stall_after_ns is not None:  # the first valid command schedules the stall
-            self._stall_due = now + self._stall_after_ns
-            self._stall_after_ns = None
+        self._inject.on_command(now)
         now_s = now / NS_PER_S
-        run = cmd.enable and not cmd.estop and not self._limit_latched
-        self._backend.actuate(now_s, cmd.duty if run else 0.0, run, cmd.road_m)
-        self._driver_enabled = run
-        self._watchdog_ms = min(cmd.watchdog_ms, self._max_watchdog_ms)  # the agent's cap
-        self._deadline = now + self._watchdog_ms * NS_PER_MS if run else None
-        self._estopped = cmd.estop
+        applied = self._safety.on_command(now, duty=cmd.duty, enable=cmd.enable,
+                                          estop=cmd.estop, watchdog_ms=cmd.watchdog_ms)
+        self._log_watchdog_trip(now, applied)
+        self._backend.actuate(now_s, applied.duty, applied.enabled, cmd.road_m)
         reading = self._backend.read(now_s)
         stamp = _clock()
-        tripped_now = reading.limit_tripped and not self._limit_latched
-        if tripped_now:
-            self._limit_latched = True
-            if run:
-                self._backend.actuate(now_s, 0.0, False, None)
-                self._driver_enabled, self._deadline = False, None
-        elif self._limit_latched and not cmd.enable and not reading.limit_tripped:
-            self._limit_latched = False  # acknowledged by an enable-clear command, and clear
-        mode = ("estop" if cmd.estop else "limit_trip" if self._limit_latched
-                else "commanding" if run else "idle")
-        changed = mode != self._mode or (mode == "commanding" and new_session)
-        self._mode = mode
-        if tripped_now:
+        after = self._safety.on_reading(now, reading.limit_tripped)
+        if after.cut:
+            self._backend.actuate(now_s, 0.0, False, None)
+        changed = after.mode != self._mode or (after.mode is Mode.COMMANDING and new_session)
+        self._mode = after.mode
+        if after.limit_latched:
             self._log("limit_trip", t_ns=now, duty=0, peer=_peer_name(peer),
-                      command_seq=cmd.seq, driver_was_enabled=run,
+                      command_seq=cmd.seq, driver_was_enabled=applied.enabled,
                       backend_error=self._backend_error())
-        if changed and not (tripped_now and mode == "limit_trip"):
-            self._log(mode, t_ns=now, peer=_peer_name(peer), command_seq=cmd.seq)
+        if changed and not (after.limit_latched and after.mode is Mode.LIMIT_TRIP):
+            self._log(after.mode, t_ns=now, peer=_peer_name(peer), command_seq=cmd.seq)
+        status = self._safety.take_status()
         self._send(Sample(
             seq=self._next_seq(), timestamp_ns=stamp, session=cmd.session, command_seq=cmd.seq,
-            counts=reading.counts, watchdog_tripped=self._trip_to_report,
-            limit_tripped=self._limit_latched or reading.limit_tripped,
-            estopped=self._estopped, driver_enabled=self._driver_enabled,
+            counts=reading.counts, watchdog_tripped=status.watchdog_tripped,
+            limit_tripped=status.limit_tripped or reading.limit_tripped,
+            estopped=status.estopped, driver_enabled=status.driver_enabled,
             stale=reading.stale, truth=reading.truth,
         ), peer)
-        self._trip_to_report = False
 
     def _check_watchdog(self, now: int) -> None:
-        if self._deadline is None or now < self._deadline:
+        verdict = self._safety.on_tick(now)
+        if verdict.cut:
+            self._backend.actuate(now / NS_PER_S, 0.0, False, None)
+        self._log_watchdog_trip(now, verdict)
+
+    def _log_watchdog_trip(self, now: int, verdict: Verdict) -> None:
+        trip = verdict.watchdog_trip
+        if trip is None:
             return
-        self._backend.actuate(now / NS_PER_S, 0.0, False, None)
-        self._deadline = None
-        self._driver_enabled = False
-        self._trip_to_report = True
-        self._mode = "watchdog_trip"
-        self._log("watchdog_trip", t_ns=now, duty=0,
-                  since_ms=round((now - self._last_valid) / NS_PER_MS, 3),
-                  watchdog_ms=self._watchdog_ms, peer=_peer_name(self._peer))
+        self._mode = Mode.WATCHDOG_TRIP
+        self._log("watchdog_trip", t_ns=now, duty=0, since_ms=round(trip.since_ns / NS_PER_MS, 3),
+                  watchdog_ms=trip.watchdog_ms, peer=_peer_name(self._peer))
 
     def _stall(self, stop_event: threading.Event | None) -> None:
         """Freeze like a hung board for stall_ms, then discard what arrived meanwhile."""
-        self._stall_due = None
         start = _clock()
-        self._log("stall", t_ns=start, phase="start", stall_ms=self._stall_ns / NS_PER_MS)
-        end = start + self._stall_ns
+        stall_ns = self._inject.stall_ns
+        self._log("stall", t_ns=start, phase="start", stall_ms=stall_ns / NS_PER_MS)
+        end = start + stall_ns
         while (left := end - _clock()) > 0 and self._stop_reason is None:
             wait_s = min(left / NS_PER_S, IDLE_POLL_S)
             if stop_event is None:
@@ -401,7 +328,7 @@ class _Agent:
 
     def _send(self, message: Sample | Hello, peer: Any) -> None:
         """Through the fault injection: maybe dropped, maybe queued for later, else sent."""
-        if self._rng_out is not None and self._rng_out.random() < self._faults.drop:
+        if self._inject.drop_out():
             self.counters.dropped_out += 1
             return
         if isinstance(message, Sample):
@@ -409,11 +336,10 @@ class _Agent:
         else:
             self.counters.hellos += 1
         data = self._sessions.seal(message)
-        if self._delay_ns == 0:
+        if self._queue.delay_ns == 0:
             self._sendto(data, peer)
             return
-        heapq.heappush(self._queue, (_clock() + self._delay_ns, self._queued, data, peer))
-        self._queued += 1
+        self._queue.put(_clock(), (data, peer))
 
     def _sendto(self, data: bytes, peer: Any) -> None:
         try:
