@@ -227,9 +227,10 @@ def test_the_watchdog_cuts_the_driver_after_the_commands_50_ms(
         last = client.send(0.2, enable=True)
         client.collect()
     # how soon after the 50 ms is the agent's scheduling: a benchmark figure
-    # (bench/rig_benchmark.py); here, never before and within bounds no hiccup breaks
+    # (bench/rig_benchmark.py); never before is agent.safety's (its fake-clock tests); here,
+    # the wiring, within a bound no hiccup breaks
     arrival, trip = agent.wait_for("watchdog_trip", 5.0)
-    assert 0.05 <= arrival - client.sent_at[last.seq] < 5.0  # s, on this test's clock
+    assert arrival - client.sent_at[last.seq] < 5.0  # s, on this test's clock
     assert (trip["duty"], trip["watchdog_ms"]) == (0, 50)
     assert 50.0 <= trip["since_ms"] < 5000.0
     client.collect(quiet_s=0.05)
