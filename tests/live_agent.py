@@ -1,6 +1,7 @@
 """A real `quartercar agent --virtual` on a free loopback UDP port, for the tests that need
-the hardware loop's real processes (tests/server/test_network_rig.py): start, its JSON log
-lines with their arrival times, SIGKILL, SIGTERM.
+the hardware loop's real processes (tests/server/test_network_rig.py,
+tests/test_architecture.py): start, its JSON log lines with their arrival times, SIGKILL,
+SIGTERM.
 
 Its rig key is a file in a temporary folder (``key_file``), given with --key; its
 XDG_CONFIG_HOME is another temporary folder, so even a forgotten --key never reads or makes
@@ -18,6 +19,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,9 +49,12 @@ def free_udp_port() -> int:
 
 class Agent:
     """`python -m server.cli agent --virtual --port P [options]`; `lines` holds
-    (arrival time on time.monotonic(), parsed JSON line) in order."""
+    (arrival time on time.monotonic(), parsed JSON line) in order. ``env``: variables set
+    for the process on top of live_server.child_environment()."""
 
-    def __init__(self, *options: str, key_file: Path | None = None) -> None:
+    def __init__(self, *options: str, key_file: Path | None = None,
+                 env: Mapping[str, str] | None = None) -> None:
+        self.env = {**child_environment(), **(env or {})}
         self.key_file = make_key_file() if key_file is None else key_file
         self.port = free_udp_port()
         self.url = f"udp://127.0.0.1:{self.port}"
@@ -64,7 +69,7 @@ class Agent:
             [*PREFIX, sys.executable, "-m", "server.cli", "agent", "--virtual", "--port",
              str(self.port), "--key", str(self.key_file), *self.options],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env=child_environment())
+            env=self.env)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         self.wait_for("listening", timeout_s)
