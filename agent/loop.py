@@ -105,10 +105,9 @@ def run_agent(backend: Backend, host: str, port: int, *, key: bytes, faults: Fau
     Takes ownership of ``backend``: it is closed (duty 0, driver disabled) whatever ends the
     loop. Signal handlers are installed only when called from the main thread. A port that
     cannot be bound is a ParameterError of "port" (or "host"). ``realtime``: ask for
-    SCHED_FIFO (wire.realtime) where the OS permits it: the agent sleeps between commands,
-    and at normal priority a busy machine wakes it late (measured on loopback with the
-    server's loop at real-time priority: 13-23 % of ticks without a fresh sample, against
-    0.3 % with it); the listening line says whether it got it.
+    SCHED_FIFO (wire.realtime) where the OS permits it: the agent sleeps between commands
+    and a busy machine wakes it late at normal priority (docs/design/agent.md §Real-time
+    priority); the listening line says whether it got it.
     """
     try:
         max_watchdog_ms = validate.integer("max_watchdog_ms", max_watchdog_ms, 1,
