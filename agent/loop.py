@@ -27,7 +27,8 @@ from types import FrameType
 from typing import IO, Any
 
 from agent.backend import Backend
-from agent.faults import DelayLine, Faults, Injector
+from agent.faults import Faults
+from agent.injection import DelayLine, Injector
 from agent.safety import Mode, Safety, Verdict
 from sim import validate
 from sim.errors import ParameterError

@@ -412,7 +412,7 @@ def test_delay_sends_every_datagram_late_without_blocking() -> None:
         assert isinstance(hello, Hello)
         # causal bounds on the one monotonic clock of this machine: a datagram stamped by the
         # agent at T leaves at T + 20 ms or later, so it is here later still (how much later
-        # is the scheduler's: a benchmark figure; agent.faults.DelayLine's own test shows the
+        # is the scheduler's: a benchmark figure; agent.injection.DelayLine's own test shows the
         # queue's timing on a fake clock)
         assert time.monotonic_ns() - hello.timestamp_ns >= DELAY_NS  # the hello too is late
         received = []

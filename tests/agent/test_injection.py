@@ -1,4 +1,4 @@
-"""The fault injection's timing and dice (agent/faults.py: DelayLine, Injector) on a fake clock.
+"""The fault injection's timing and dice (agent/injection.py: DelayLine, Injector) on a fake clock.
 
 The options' validation is tested through the CLI (test_agent.py); the loop applying them by
 real agents on loopback (test_agent.py: drop, delay, stall).
@@ -6,7 +6,8 @@ real agents on loopback (test_agent.py: drop, delay, stall).
 
 from __future__ import annotations
 
-from agent.faults import DelayLine, Faults, Injector
+from agent.faults import Faults
+from agent.injection import DelayLine, Injector
 
 MS = 1_000_000  # ns
 T0 = 5_000 * MS
