@@ -139,7 +139,7 @@ def test_the_graph_sees_the_imports_of_every_package() -> None:
     assert "wire.qcr2.header" in graph["wire.qcr2.messages"]  # from a.b import name
     assert "wire.rigkey" in graph["agent.cli"]  # from a import module
     assert "agent.cli" in graph["server.cli"]  # a deferred import, inside a function
-    assert "numpy" in outside["agent.faults"]
+    assert "numpy" in outside["agent.injection"]
     assert "server.settings" not in graph["server.origin"]  # only under TYPE_CHECKING
 
 
