@@ -413,7 +413,8 @@ def test_agent_end_to_end_with_watchdog(tree: Path) -> None:
         wait_for(lambda: attr(tree, f"{PWM}/enable") == "0\n", 5.0)
         assert time.monotonic() - sent >= 0.05  # never before the 50 ms
         assert attr(tree, f"{PWM}/duty_cycle") == "0\n"
-        assert '"watchdog_trip"' in log.getvalue()
+        # the loop logs the trip just after it zeroed the board: the line may come a little later
+        wait_for(lambda: '"watchdog_trip"' in log.getvalue(), 5.0)
     finally:
         stop.set()
         agent.join(5.0)
