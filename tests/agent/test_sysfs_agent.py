@@ -1,4 +1,4 @@
-"""The sysfs board agent (server/agent/board.py, server/agent/sysfs.py) against a fake sysfs tree.
+"""The sysfs board agent (agent/board.py, agent/sysfs.py) against a fake sysfs tree.
 
 The fake tree holds the attribute files a kernel would show (docs/board-agent.md, "The fake
 tree of the tests"); it does not emulate the kernel: a test writes what the ADC "reads" and
@@ -24,15 +24,16 @@ import numpy as np
 import pytest
 from live_agent import Client
 
-from server.agent import board as board_file
-from server.agent import sysfs
-from server.agent.core import Reading, run_agent
-from server.agent.faults import Faults
-from server.agent.sysfs import SysfsBackend, board_from_mapping, load_board
-from server.rigprotocol import Hello, Sample
+from agent import board as board_file
+from agent import sysfs
+from agent.backend import Reading
+from agent.faults import Faults
+from agent.loop import run_agent
+from agent.sysfs import SysfsBackend, board_from_mapping, load_board
 from sim.calibration import RIG_CHANNELS, Calibration
 from sim.errors import ParameterError
 from sim.params import Sensors
+from wire.qcr2 import Hello, Sample
 
 REPO = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))
@@ -412,7 +413,8 @@ def test_agent_end_to_end_with_watchdog(tree: Path) -> None:
         wait_for(lambda: attr(tree, f"{PWM}/enable") == "0\n", 5.0)
         assert time.monotonic() - sent >= 0.05  # never before the 50 ms
         assert attr(tree, f"{PWM}/duty_cycle") == "0\n"
-        assert '"watchdog_trip"' in log.getvalue()
+        # the loop logs the trip just after it zeroed the board: the line may come a little later
+        wait_for(lambda: '"watchdog_trip"' in log.getvalue(), 5.0)
     finally:
         stop.set()
         agent.join(5.0)

@@ -15,7 +15,7 @@ as the server's rig file [sensors]): counts = ⌊u/LSB + ½⌋ clipped to the co
 LSB = 2·adc_range_V/2^adc_bits, the rounding of sim.calibration.Calibration.to_counts.
 
 Every board path is absolute in the board's namespace and prefixed by ``root`` (default
-"/"; the board file: server/agent/board.py), so the tests run against a fake tree in a
+"/"; the board file: agent/board.py), so the tests run against a fake tree in a
 temporary folder. A write opens the file, writes ASCII decimal plus "\\n" and closes it, as
 ``echo`` does; a value is written only when it changes (sysfs writes cost time at 1 kHz),
 and re-written after any failure.
@@ -28,7 +28,8 @@ import math
 import os
 import re
 
-from server.agent.board import (
+from agent.backend import Reading
+from agent.board import (
     BoardConfig,
     ChannelConfig,
     DirectionConfig,
@@ -37,7 +38,6 @@ from server.agent.board import (
     board_from_mapping,
     load_board,
 )
-from server.agent.core import Reading
 from sim.errors import ParameterError
 
 __all__ = ["BoardConfig", "ChannelConfig", "DirectionConfig", "LimitInput", "PwmConfig",
@@ -85,7 +85,7 @@ def _read_number(name: str, path: str) -> float:
 
 
 class SysfsBackend:
-    """The agent core's Backend for a Linux board; the write sequences: docs/board-agent.md.
+    """The agent's Backend (agent.backend) for a Linux board; its writes: docs/board-agent.md.
 
     Setup (in __init__) reads scale/offset once, exports and configures the PWM and the DIR
     line, leaving duty_cycle 0 and enable 0; a failure raises ParameterError naming the key.

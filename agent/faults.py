@@ -1,5 +1,5 @@
 """Fault injection of the rig agent: a bad link or a hung board on demand (docs/agents.md
-§Fault injection). Validated here; server.agent.core applies it."""
+§Fault injection). Validated here; agent.injection times it, agent.loop applies it."""
 
 from __future__ import annotations
 
@@ -51,3 +51,4 @@ class Faults:
                 "stall_ms", self.stall_ms, 0.0, STALL_MS_MAX, lo_open=True)
         for name, value in checked.items():
             object.__setattr__(self, name, value)
+
