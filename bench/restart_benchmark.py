@@ -26,8 +26,9 @@ import statistics
 import sys
 import time
 
+from server.loopmessages import Message, RunEnded, RunStarted
 from server.supervisor import RestartBackoff, Supervisor
-from server.worker import LoopWorker, Message, RunEnded, RunStarted
+from server.worker import LoopWorker
 from sim.params import RigConfig
 from sim.presets import preset
 

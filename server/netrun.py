@@ -18,10 +18,12 @@ One tick k:
 
  1. the newest sample that came since tick k − 1 (the answer to command k − 1) is the
     measurement; none came: the last one is held and the tick is marked stale;
- 2. no valid sample for longer than the rig file's link.server_watchdog_ms after a command
+ 2. the watchdog's verdict (server.linkwatchdog, a pure state machine on this tick's time):
+    no valid sample for longer than the rig file's link.server_watchdog_ms after a command
     was sent: the run fails ("rig watchdog", a trip event) and the agent is sent an e-stop;
- 3. the agent's own flags: its watchdog tripped or a limit cut the actuator → the run fails
-    with that reason; an e-stop on the rig's side → the run is e-stopped;
+    the agent's own flags: its watchdog tripped or a limit cut the actuator → the run fails
+    with that reason; an e-stop on the rig's side → this tick is computed with the actuator
+    at zero and the run is e-stopped;
  4. every CHECK_TICKS ticks, the link's health over its window (server.linkhealth): a median
     round trip beyond link.max_rtt_ms or at the gains' delay margin, or a loss beyond
     link.max_loss_fraction, fails the run like the watchdog (a trip event with limit
@@ -42,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from server.linkhealth import LinkHealth, LinkTrip
+from server.linkwatchdog import LinkVerdict, LinkWatchdog, SampleFlags
 from server.riglink import RigLink, RigLinkError
 from server.rigprotocol import Sample
 from sim.gate import check_gains, delay_margin, delay_ticks_of
@@ -74,6 +77,11 @@ def _truth_of(sample: Sample) -> tuple[float, float, float, float, float] | None
     return None if t is None else (t.zsusp, t.vs, t.zt, t.vu, t.i_coil)
 
 
+def _flags_of(sample: Sample) -> SampleFlags:
+    return SampleFlags(watchdog_tripped=sample.watchdog_tripped,
+                       limit_tripped=sample.limit_tripped, estopped=sample.estopped)
+
+
 class NetworkRun(MeasuredLoop):
     """A scenario on the rig at the other end of `link` (module docstring). Raises
     RigLinkError when the rig does not answer, LinkRefusedError when the link is too slow."""
@@ -85,7 +93,6 @@ class NetworkRun(MeasuredLoop):
         first = link.handshake(rig.link.handshake_timeout_s)
         self.hold(first.values)
         self._truth = _truth_of(first.sample)
-        self._estop_sent = False
         self.rig_estopped = False
         max_rtt_s = rig.link.max_rtt_ms * 1e-3
         self.health = LinkHealth(window_s=rig.link.window_s, grace_s=max_rtt_s,
@@ -105,6 +112,8 @@ class NetworkRun(MeasuredLoop):
         self.hold(fresh.values)
         self._truth = _truth_of(fresh.sample)
         link.answers.clear()
+        self.watchdog = LinkWatchdog(self.watchdog_s)
+        """The server's watchdog (server.linkwatchdog), from the first tick on."""
 
     # -- the start: probe, gate ---------------------------------------------------------
 
@@ -236,30 +245,27 @@ class NetworkRun(MeasuredLoop):
         for seq, rtt in self.link.answers:
             self.health.answered(seq, rtt)
         self.link.answers.clear()
-        waiting = self.link.waiting_since_s
-        if got is None and waiting is not None and now - waiting > self.watchdog_s:
-            # measured from the first command left without an answer: a server that was
-            # late itself (its ticks show as lateness) does not blame the rig
-            self.fail(f"rig watchdog: no sample from the rig for {(now - waiting) * 1e3:.0f} "
-                      f"ms after a command (link.server_watchdog_ms = "
-                      f"{self.watchdog_s * 1e3:g})")
+        verdict = self.watchdog.tick(now, None if got is None else _flags_of(got.sample))
+        if verdict is LinkVerdict.SILENT:
+            silent_ms = self.watchdog.silent_for_s(now) * 1e3
+            self.fail(f"rig watchdog: no sample from the rig for {silent_ms:.0f} ms after a "
+                      f"command (link.server_watchdog_ms = {self.watchdog_s * 1e3:g})")
             self._send_off(estop=True)
             return np.empty(0)
+        if verdict is LinkVerdict.AGENT_WATCHDOG:
+            self.fail("the rig's own watchdog tripped: it got no command for "
+                      f"{self.link.agent_watchdog_ms} ms and zeroed its duty")
+            return np.empty(0)
+        if verdict is LinkVerdict.RIG_LIMIT:
+            self.fail("the rig reports a limit trip (an end stop or a driver fault cut the "
+                      "actuator)")
+            return np.empty(0)
+        if verdict is LinkVerdict.RIG_ESTOP:  # pressed on the rig's side
+            self.estop()
+            self.events[-1]["source"] = "rig"
+            self.rig_estopped = True
         if got is not None:
-            flags = got.sample
-            if flags.watchdog_tripped:
-                self.fail("the rig's own watchdog tripped: it got no command for "
-                          f"{self.link.agent_watchdog_ms} ms and zeroed its duty")
-                return np.empty(0)
-            if flags.limit_tripped:
-                self.fail("the rig reports a limit trip (an end stop or a driver fault cut "
-                          "the actuator)")
-                return np.empty(0)
-            if flags.estopped and not self._estop_sent:  # pressed on the rig's side
-                self.estop()
-                self.events[-1]["source"] = "rig"
-                self.rig_estopped = True
-            self._truth = _truth_of(flags)
+            self._truth = _truth_of(got.sample)
         if self.tick % CHECK_TICKS == 0 and (trip := self.health.verdict(now)) is not None:
             self._trip_link(trip)
             return np.empty(0)
@@ -268,9 +274,9 @@ class NetworkRun(MeasuredLoop):
         if self.rig_estopped and self.status == "running":
             self.status = "estopped"
         estop = self.estop_pressed
-        self._estop_sent = self._estop_sent or estop
         seq = self.link.send(self.duty, self.driver_enabled, estop=estop,
                              road_m=self.road_setpoint(self.tick - 1))
+        self.watchdog.sent(time.perf_counter(), estop)
         self.health.sent(seq, now)
         return row
 

@@ -1,9 +1,12 @@
-"""Framed, non-blocking pipes between the loop process and the web process (server.worker).
+"""Framed, non-blocking pipes between the loop process (server.loopprocess) and the web
+process (server.worker).
 
 A frame is an 8-byte little-endian length and a pickle. `Outbox.put` never blocks: what the
 pipe cannot take now waits in the outbox, in order, and `flush` writes what the pipe takes,
 at most FLUSH_BYTES per call (the loop flushes once per tick; why this and not
-``Connection.send`` or ``multiprocessing.Queue``: server.worker's docstring, "Transport").
+``Connection.send`` or ``multiprocessing.Queue``: docs/design/loop-process.md §Transport).
+`Outbox.pending_bytes` is what waits; the loop ends a run once it passes MAX_BACKLOG_BYTES
+(the web side is then too far behind), so the backlog stays bounded.
 `Inbox.read` returns the whole frames there, unpickled, waiting up to a timeout for the
 first. POSIX only (the fd transport).
 """
@@ -20,6 +23,9 @@ from typing import Any
 
 FLUSH_BYTES = 32768
 """At most this much is written to the message pipe per tick (a catch-up write costs time)."""
+MAX_BACKLOG_BYTES = 16 * 2**20
+"""The loop ends a run when more than this waits in its message outbox [bytes] (about 90 s
+of rows of 22 float64 columns at 1 kHz, with their framing)."""
 _HEADER = struct.Struct("<Q")
 
 
@@ -32,6 +38,8 @@ class Outbox:
         self.fd = conn.fileno()
         os.set_blocking(self.fd, False)
         self._chunks: collections.deque[memoryview] = collections.deque()
+        self.pending_bytes = 0
+        """Bytes waiting in the outbox (put, not yet written to the pipe)."""
 
     @property
     def pending(self) -> bool:
@@ -40,6 +48,7 @@ class Outbox:
     def put(self, message: object) -> None:
         data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         self._chunks.append(memoryview(_HEADER.pack(len(data)) + data))
+        self.pending_bytes += _HEADER.size + len(data)
 
     def flush(self, limit: int = FLUSH_BYTES) -> None:
         """Raises BrokenPipeError when the reader is gone."""
@@ -50,6 +59,7 @@ class Outbox:
             except BlockingIOError:
                 return
             limit -= n
+            self.pending_bytes -= n
             if n == len(chunk):
                 self._chunks.popleft()
             else:

@@ -28,8 +28,9 @@ from typing import Any
 
 from server import protocol
 from server.hub import StreamHub
+from server.loopmessages import Event, LoopStats, Rows, RunEnded, RunStarted
 from server.recorder import Recorder
-from server.worker import Event, LoopStats, LoopWorker, Rows, RunEnded, RunStarted
+from server.worker import LoopWorker
 
 log = logging.getLogger("quartercar.pump")
 

@@ -20,19 +20,14 @@ from fastapi import HTTPException, Request
 
 from server import rigkey
 from server.hub import StreamHub
+from server.looperrors import RigRefused, RigUnavailable, WorkerBusy, WorkerError
+from server.loopmessages import LoopStats
 from server.pump import Pump
 from server.recorder import Recorder, StorageFailure, StorageUnavailableError
 from server.settings import Settings
 from server.store import Store
 from server.supervisor import Supervisor
-from server.worker import (
-    LoopStats,
-    LoopWorker,
-    RigRefused,
-    RigUnavailable,
-    WorkerBusy,
-    WorkerError,
-)
+from server.worker import LoopWorker
 from sim.errors import ParameterError
 from sim.params import RigConfig
 from sim.scenario import Scenario, scenario_from_mapping
@@ -296,7 +291,7 @@ class Rig:
         self.worker.estop()
 
     def _on_message(self, message: object) -> None:
-        from server.worker import RunEnded
+        from server.loopmessages import RunEnded
 
         if isinstance(message, LoopStats) and message.link is not None:
             live = self._live

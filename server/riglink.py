@@ -1,6 +1,7 @@
 """The server's end of a network rig: one UDP socket to an agent speaking qcr2.
 
-Used by the loop process only (server.worker), once per run, so each run is one session:
+Used by the loop process only (server.loopprocess, through server.netrun), once per run,
+so each run is one session:
 
     link = RigLink(host, port, calibration, agent_watchdog_ms, key)
     values = link.handshake(timeout_s)        # session opened, channels checked, 1st sample
@@ -121,10 +122,6 @@ class RigLink:
         self._index: list[int] | None = None  # RIG_CHANNELS' positions in the hello
         self._sent_at = np.full(SEND_RING, np.nan)
         self.hello: rp.Hello | None = None
-        self.last_sample_s = time.perf_counter()
-        self.waiting_since_s: float | None = None
-        """When the oldest command still without any sample after it was sent
-        (time.perf_counter()); None when a sample came after every command."""
         self.answers: list[tuple[int, float]] = []
         """(command_seq, round trip [s]) of every timed sample accepted, in order; the
         caller empties it (server.netrun feeds server.linkhealth)."""
@@ -172,8 +169,6 @@ class RigLink:
                              watchdog_ms=self.agent_watchdog_ms,
                              road_m=None if road_m is None else min(max(road_m, -1.0), 1.0))
         self._sent_at[self._seq % SEND_RING] = now
-        if self.waiting_since_s is None:
-            self.waiting_since_s = time.perf_counter()
         self.counters.commands_sent += 1
         self._transmit(self.session.seal(command))
         return self._seq
@@ -223,8 +218,6 @@ class RigLink:
             c.rtt.add(rtt)
             self.answers.append((message.command_seq, rtt))
             self._sent_at[message.command_seq % SEND_RING] = np.nan
-        self.last_sample_s = now
-        self.waiting_since_s = None
         counts = np.array([message.counts[i] for i in self._index], dtype=float)
         return Received(message, self.calibration.to_si(counts), now)
 

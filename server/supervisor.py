@@ -35,7 +35,8 @@ import threading
 import time
 from datetime import UTC, datetime
 
-from server.worker import LoopWorker, WorkerError
+from server.looperrors import WorkerError
+from server.worker import LoopWorker
 
 log = logging.getLogger("quartercar.supervisor")
 

@@ -10,8 +10,9 @@ import time
 
 import pytest
 
+from server.loopmessages import Message, RunEnded, RunStarted
 from server.supervisor import RestartBackoff, Supervisor
-from server.worker import LoopWorker, Message, RunEnded, RunStarted
+from server.worker import LoopWorker
 from sim.params import RigConfig
 from sim.presets import preset
 
