@@ -1,5 +1,6 @@
 """The hardware loop with real processes on loopback: `quartercar serve --rig udp://` driving a
-`quartercar agent --virtual` (issue 5, "What it must show").
+`quartercar agent --virtual` (docs/rig-protocol.md, docs/safety.md §Link quality, §Watchdogs
+and limits of the rig).
 
 Each test starts its own agent and server (a kill leaves nothing to share); a run is the
 thesis's bump with LQR through the voice coil, on the estimated state.
