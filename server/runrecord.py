@@ -36,7 +36,7 @@ class RunRecord:
 
     def add(self, row: np.ndarray) -> tuple[int, np.ndarray] | None:
         """Add the next row; (index of the frame's first row, the frame's rows) when this
-        row filled the frame, else None. The rows returned are the caller's to keep."""
+        row filled the frame, else None (the caller must not change those rows)."""
         self._frame[self._filled] = row
         self._filled += 1
         self.rows += 1

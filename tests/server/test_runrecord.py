@@ -1,0 +1,44 @@
+"""A run's rows in the loop process (server.runrecord): frames, the rest, the metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.runrecord import RunRecord
+from sim.params import RigConfig
+from sim.presets import preset
+from sim.scenario import scenario_from_mapping
+from sim.simulator import COLUMNS, Simulator, metrics_of
+
+
+def test_frames_are_contiguous_and_the_metrics_those_of_the_whole_trace() -> None:
+    scenario = scenario_from_mapping(dict(preset("bump-lqr"), duration_s=0.6))
+    rig = RigConfig()
+    trace = Simulator(scenario, rig).run()
+    record = RunRecord(scenario, rig, COLUMNS, 25)
+    frames = [f for row in trace.data if (f := record.add(row)) is not None]
+    assert len(frames) == len(trace.data) // 25 == 24
+    rest = record.rest()
+    assert rest is not None and rest[0] == 600 and len(rest[1]) == 1
+    assert record.rest() is None
+    at = 0
+    for first, rows in [*frames, rest]:
+        assert first == at
+        at += len(rows)
+    joined = np.concatenate([rows for _, rows in [*frames, rest]])
+    assert np.array_equal(joined, trace.data, equal_nan=True)
+    metrics = record.metrics(trace.airborne_s, trace.status, trace.trip, trace.events)
+    assert metrics == metrics_of(trace, scenario, rig)
+
+
+def test_no_rows_no_metrics_and_a_partial_frame_must_be_taken_first() -> None:
+    scenario = scenario_from_mapping(preset("bump-lqr"))
+    record = RunRecord(scenario, RigConfig(), COLUMNS, 4)
+    assert record.rest() is None
+    assert record.metrics(0.0, "stopped", None, []) is None
+    assert record.add(np.zeros(len(COLUMNS))) is None
+    with pytest.raises(RuntimeError, match="rest"):
+        record.metrics(0.0, "stopped", None, [])
+    with pytest.raises(ValueError, match="at least one row"):
+        RunRecord(scenario, RigConfig(), COLUMNS, 0)
