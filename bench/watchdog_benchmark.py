@@ -73,8 +73,8 @@ def wait_for(what: str, timeout_s: float, found: Any) -> Any:
     raise BenchError(f"{what} did not happen within {timeout_s:g} s")
 
 
-def one(tmp: Path, case: str, i: int) -> float:
-    """One repeat of a case; its figure [ms]."""
+def one(tmp: Path, case: str, i: int) -> tuple[float, str]:
+    """One repeat of a case; its figure [ms] and what the agent logged."""
     name = f"{case}-{i}"
     agent = start_agent(tmp, name, FAULTS[case])
     agent_log = tmp / f"agent-{name}.log"
@@ -98,7 +98,7 @@ def one(tmp: Path, case: str, i: int) -> float:
             if run["status"] != "failed" or found is None:
                 raise BenchError(f"the stalled agent's run ended {run['status']}: "
                                  f"{run['error']}")
-            return float(found.group(1))
+            return float(found.group(1)), "server: rig watchdog"
         time.sleep(1.0)
         killed = time.monotonic()
         if case == "server-kill":
@@ -116,8 +116,8 @@ def one(tmp: Path, case: str, i: int) -> float:
         if case == "server-kill":
             if line["state"] != "watchdog_trip":
                 raise BenchError(f"the agent logged {line['state']}, not its watchdog")
-            return float(line["since_ms"])
-        return (float(line["t"]) - killed) * 1e3
+            return float(line["since_ms"]), "agent: watchdog_trip"
+        return (float(line["t"]) - killed) * 1e3, f"agent: {line['state']}"
     finally:
         for proc, sig in reversed(CHILDREN):
             stop(proc, sig)
@@ -145,8 +145,9 @@ def main() -> int:
             rigkey.create(tmp / "rig.key")
             for case in FAULTS:
                 for i in range(args.repeats):
-                    figures[case].append(one(tmp, case, i))
-                    print(f"  {case:<12} #{i + 1}  {figures[case][-1]:8.1f} ms", flush=True)
+                    figure, what = one(tmp, case, i)
+                    figures[case].append(figure)
+                    print(f"  {case:<12} #{i + 1}  {figure:8.1f} ms  ({what})", flush=True)
     except (BenchError, OSError, KeyError, ValueError) as exc:
         print(f"watchdog_benchmark: error: {exc}", file=sys.stderr)
         return 1
