@@ -20,10 +20,11 @@ run has the same rows as ``Simulator.run()``. "fast": no waiting, lateness repor
 One tick: wait for its deadline; the e-stop latch (press seen: this tick is computed with
 the actuator at zero, then the run ends ESTOPPED); step; its events; the rows of a full
 frame (frame_interval_s of simulated time) to the message pipe and to the run's metrics
-(sim.metrics.MetricsAccumulator); stats every STATS_INTERVAL_S; the pipes flushed; then the
-commands that came. The loop holds at most one frame of rows; the message pipe's backlog is
-bounded by server.pipes.MAX_BACKLOG_BYTES: a web side that reads nothing until it is full
-ends the run FAILED (actuator at zero, every row up to then still in the backlog, in order).
+(sim.runmetrics.MetricsAccumulator, bounded state); stats every STATS_INTERVAL_S; the pipes
+flushed; then the commands that came. The loop holds at most one frame of rows; the message
+pipe's backlog is bounded by server.pipes.MAX_BACKLOG_BYTES: a web side that reads nothing
+until it is full ends the run FAILED (actuator at zero, every row up to then still in the
+backlog, in order).
 
 The process ends by itself within PARENT_CHECK_S when the web process dies (EOF on the
 command pipe, or a new parent pid), a network rig's actuator sent to zero first.
@@ -373,7 +374,7 @@ class Loop:
         failure = sim.failure if isinstance(sim, NetworkRun) else None
         error = failure or error
         try:
-            metrics = record.metrics(sim.airborne_s, sim.status, sim.trip, list(sim.events))
+            metrics = record.metrics(sim.airborne_s)
         except (ValueError, ArithmeticError) as exc:
             metrics, error = None, error or f"metrics: {exc}"
         return RunEnded(run_id, status, metrics, error, sim.trip)
