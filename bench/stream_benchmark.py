@@ -1,4 +1,5 @@
-"""Benchmark of the live stream (issue 3): N reading clients and one stuck client on a real server.
+"""Benchmark of the live stream (docs/stream-protocol.md): N reading clients and one stuck client
+on a real server.
 
     .venv/bin/python bench/stream_benchmark.py [--clients 50] [--duration 10] [--repeats 1]
 
@@ -11,7 +12,7 @@ sine road, ideal actuator, LQR ride-moderate):
 3. the loaded run (`--repeats` times): this script opens ONE stuck client (a raw socket with a
    small receive buffer that completes the WebSocket handshake and then never reads), then one
    client process (multiprocessing, normal priority) runs N readers on one asyncio event loop;
-   each reader decodes every binary frame with server.protocol.decode_frame and keeps only its
+   each reader decodes every binary frame with wire.qcs1.decode_frame and keeps only its
    indices, sample counts and arrival times (time.perf_counter: the host's monotonic clock).
 
 Measured, with the goals:

@@ -1,6 +1,6 @@
 """The stream hub: one bounded outbox per WebSocket client, fed once per frame.
 
-A frame is encoded once (server.protocol) and the same bytes object goes to every client.
+A frame is encoded once (wire.qcs1) and the same bytes object goes to every client.
 Each client has its own outbox and its own sender task, so a slow or stuck client only ever
 delays itself: when its outbox holds `limit` sample frames, the oldest sample frame is
 dropped and counted (whole frames, never part of one; the gap shows in the frame indices).

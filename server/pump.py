@@ -27,8 +27,9 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from server.hub import StreamHub
+from server.loopmessages import Event, LoopStats, Rows, RunEnded, RunStarted
 from server.recorder import Recorder
-from server.worker import Event, LoopStats, LoopWorker, Rows, RunEnded, RunStarted
+from server.worker import LoopWorker
 from wire import qcs1 as protocol
 
 log = logging.getLogger("quartercar.pump")

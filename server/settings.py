@@ -42,7 +42,7 @@ class Settings(BaseSettings):
     rig_file: Path | None = Field(None, description="TOML rig file overriding parameters")
     rig_key_file: Path | None = Field(
         None, description="the rig key shared with the agent (unset: the default key file, "
-        "made on first use, server.rigkey)")
+        "made on first use, wire.rigkey)")
     token: str | None = Field(None, min_length=16,
                               description="operator token; required off loopback")
     allowed_hosts: Annotated[list[str], NoDecode] = Field(

@@ -6,7 +6,7 @@ operator would configure a name of the lab (QUARTERCAR_ALLOWED_HOSTS). Tests of 
 rule pass their own allowed_hosts.
 
 Every test runs with XDG_CONFIG_HOME in a temporary folder of its own: code that reaches for
-the default rig key (server.rigkey) makes it there, never in the home folder.
+the default rig key (wire.rigkey) makes it there, never in the home folder.
 
 Hypothesis runs under the profile "repeatable" unless QUARTERCAR_HYPOTHESIS_PROFILE names
 another: derandomized (the same examples on every run and machine, so a failure seen once is

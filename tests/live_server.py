@@ -35,7 +35,7 @@ def session_folder() -> Path:
 
 def child_environment() -> dict[str, str]:
     """os.environ with XDG_CONFIG_HOME in a temporary folder of this test session: a process
-    started with it never reads or makes the rig key in the home folder (server.rigkey)."""
+    started with it never reads or makes the rig key in the home folder (wire.rigkey)."""
     return {**os.environ, "XDG_CONFIG_HOME": str(session_folder() / "config")}
 
 

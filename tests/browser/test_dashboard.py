@@ -172,7 +172,7 @@ def test_the_run_is_listed_with_a_csv_that_parses(dash: Dash) -> None:
 
 
 def test_the_pages_frame_and_csv_readers_agree_with_the_server(dash: Dash) -> None:
-    """stream.js decodes what server.protocol encodes; runs.js parses the CSV download."""
+    """stream.js decodes what wire.qcs1 encodes; runs.js parses the CSV download."""
     rows = np.array([[0.0, -12.5, np.nan], [1.001, 3.25, np.nan], [2.5e-7, -1e30, 7.0]])
     frame = protocol.encode_frame(7, 2**40 + 3, rows)
     out = dash.page.evaluate("""async (hex) => {
