@@ -1,14 +1,15 @@
-"""The HTTP API of SPEC 7: presets, parameters, runs, CSV, live gains, e-stop, analysis, stats.
+"""The HTTP API (docs/api.md): presets, parameters, runs, CSV, live gains, e-stop, analysis, stats.
 
-Handlers stay thin: validation is sim's (a ParameterError becomes 422 naming the field), the
-loop is server.worker's, the data is server.store's. Every route but /api/health and
+Handlers stay thin: validation is sim's (a ParameterError becomes 422 naming the field), a
+run's rules are the coordinator's (server.rig, whose refusals server.app maps to 409/503),
+the data is server.store's. Every route but /api/health and
 /api/estop needs the operator token when one is set (server.auth).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
@@ -19,6 +20,7 @@ from server.analysispool import AnalysisPool, Job
 from server.auth import require_token
 from server.jsonbody import CheckedJsonRoute
 from server.rig import Rig, get_rig
+from server.runstatus import Pace
 from server.tracecsv import attachment
 from sim.errors import ParameterError
 from sim.lqr import LqrWeights
@@ -33,12 +35,13 @@ MAX_RUN_ID = 2**31 - 1
 
 
 class RunRequest(BaseModel):
-    """POST /api/runs: a scenario (SPEC 4) or a preset name, and the pace."""
+    """POST /api/runs: a scenario (docs/physics.md §15) or a preset name, and the pace."""
 
     model_config = ConfigDict(extra="forbid")
-    scenario: dict[str, Any] | None = Field(None, description="a test of the SPEC 4 shape")
+    scenario: dict[str, Any] | None = Field(
+        None, description="a test of the shape of docs/physics.md §15")
     preset: str | None = Field(None, max_length=200, description="a preset name instead")
-    pace: Literal["realtime", "fast"] | None = Field(None, description="default: realtime")
+    pace: Pace | None = Field(None, description="default: realtime")
 
 
 class PidRequest(BaseModel):
@@ -107,9 +110,8 @@ def params(rig: RigDep) -> dict[str, Any]:
 
 @router.post("/runs", status_code=201, summary="start a test; 409 while another holds the rig")
 def start_run(body: RunRequest, rig: RigDep) -> dict[str, Any]:
-    if (body.scenario is None) == (body.preset is None):
-        raise ParameterError("scenario", "give exactly one of scenario or preset")
-    return rig.start_run(scenario=body.scenario, preset=body.preset, pace=body.pace)
+    scenario = rig.scenario_of(body.scenario, body.preset)  # validated once, here
+    return rig.start_run(scenario, body.pace)
 
 
 @router.get("/runs", summary="runs, newest first")
@@ -132,7 +134,7 @@ def get_run(run_id: int, rig: RigDep) -> dict[str, Any]:
     return _run_or_404(rig, run_id)
 
 
-@router.get("/runs/{run_id}/csv", summary="the trace of SPEC 5.1 as CSV (also mid-run)",
+@router.get("/runs/{run_id}/csv", summary="the trace as CSV, docs/physics.md §17 (also mid-run)",
             response_class=StreamingResponse)
 def run_csv(run_id: int, rig: RigDep) -> StreamingResponse:
     run = _run_or_404(rig, run_id)

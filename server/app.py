@@ -4,6 +4,9 @@
 
 Errors: a ParameterError from sim (a user's bad value) becomes 422 with the field named,
 in FastAPI's own error shape, so a client handles one format; nothing a user sends gives 500.
+The rig coordinator's refusals (server.rigerrors) become 409 (a conflict with the rig's
+state) or 503 (the rig cannot take it now), with the refusal's text as the detail: this is
+the only place that gives them an HTTP status (docs/api.md §Errors).
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ from sim.validate import SHOWN_CHARS
 
 log = logging.getLogger("quartercar.server")
 MAX_BODY_BYTES = 8 * 1024 * 1024
-"""Largest request body: a samples road of 200 000 points fits (SPEC 10: bounded uploads)."""
+"""Largest request body: a samples road of 200 000 points fits (docs/safety.md §Bounded
+requests)."""
 SCHEMA_PAGES = ("/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc")
 MAX_MESSAGE_CHARS = 1000
 """Longest 422 message; sim's own quote at most SHOWN_CHARS of a value (sim/validate.py)."""
@@ -72,7 +76,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="quartercar", version=_version(), lifespan=lifespan,
                   max_body_size=MAX_BODY_BYTES,
                   description="Quarter-car active-suspension rig: runs, live stream, gains, "
-                              "e-stop, analysis. Contract: SPEC sections 7-8.")
+                              "e-stop, analysis. Contract: docs/api.md and "
+                              "docs/stream-protocol.md.")
     app.state.settings = settings
     from server import api, frontend, stream
 
@@ -82,6 +87,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
+    from server.rigerrors import RigError
+
+    app.add_exception_handler(RigError, _rig_refused)
     from server.analysispool import AnalysisBusy, AnalysisError
 
     app.add_exception_handler(AnalysisBusy, _analysis_busy)
@@ -130,6 +138,21 @@ def _capped(value: Any, limit: int) -> Any:
     if not isinstance(value, str) or len(value) <= limit:
         return value
     return value[:limit] + "…"
+
+
+def rig_error_status(exc: Exception) -> int:
+    """The HTTP status of a coordinator's refusal: 409 or 503 (server.rigerrors)."""
+    from server.rigerrors import CONFLICTS, UNAVAILABLE
+
+    if isinstance(exc, CONFLICTS):
+        return 409
+    if isinstance(exc, UNAVAILABLE):
+        return 503
+    return 500  # a RigError of a kind not mapped yet: a bug of ours, not the user's
+
+
+async def _rig_refused(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(status_code=rig_error_status(exc), content={"detail": str(exc)})
 
 
 async def _analysis_busy(request: Request, exc: Exception) -> JSONResponse:

@@ -1,19 +1,23 @@
-"""The pump: one thread that carries the loop's messages to the stream and the recorder.
+"""The pump: one thread that carries the loop's messages to the stream and the recorder, and
+reports them to the run's lifecycle (server.lifecycle), which decides how the run ended.
 
     loop process --(Rows, Event, LoopStats, RunEnded)--> pump thread --> StreamHub (at once)
-                                                                     \\-> Recorder (a queue)
+                                                              |      \\-> Recorder (a queue)
+                                                              \\-> Lifecycle (started, ended)
 
 Rows are encoded to one QCS1 frame each (once, for every client) and handed to the hub at
 once; the write to the store is only queued (server.recorder), so a slow, full or frozen
 disk never delays the stream, and the loop process never waits for anyone: it only sends.
+The run's name and channels come from the lifecycle, which the coordinator told at the
+start; nothing is read back from the store.
 
 Storage trip (docs/safety.md §Storage failure). Every pass (at most `poll_s` apart) the pump
 asks the recorder whether the storage failed (`Recorder.check`, which also latches a write
 stalled past `storage_stall_s`). A failure during a run presses the e-stop (the loop zeroes
 the actuator at its next tick and ends the run), sends a "trip" event naming the storage
-reason, and the run's RunEnded becomes "failed" (metrics null) with the error "<reason>; the
-run was stopped". The recorder's own `on_failure` presses the e-stop too, from the writer
-thread, so that the press does not wait for the pump's next pass.
+reason, and tells the lifecycle, which ends the run "failed" (metrics null) with the error
+"<reason>; the run was stopped". The recorder's own `on_failure` presses the e-stop too,
+from the writer thread, so that the press does not wait for the pump's next pass.
 """
 
 from __future__ import annotations
@@ -22,18 +26,22 @@ import asyncio
 import logging
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
 from server import protocol
+from server.channels import Channels
 from server.hub import StreamHub
+from server.lifecycle import Ending, Lifecycle
 from server.recorder import Recorder
+from server.runstatus import RunStatus
 from server.worker import Event, LoopStats, LoopWorker, Rows, RunEnded, RunStarted
 
 log = logging.getLogger("quartercar.pump")
 
-STORAGE_STOPPED = "the run was stopped"
+SILENT_ENDS = frozenset({RunStatus.ESTOPPED, RunStatus.TRIPPED, RunStatus.INTERRUPTED})
+"""Ends without an end event of their own kind: an estop or trip event has been sent
+already; an interrupted run has none."""
 
 
 @dataclass
@@ -43,14 +51,14 @@ class _Open:
     run_id: int
     rate_hz: float
     rows: int = 0  # rows seen so far
-    trip: str | None = None  # the storage reason, once the run was tripped for it
 
 
 class Pump(threading.Thread):
     """Moves worker messages to the hub and the recorder until `stop()`."""
 
     def __init__(self, worker: LoopWorker, recorder: Recorder, hub: StreamHub,
-                 loop: asyncio.AbstractEventLoop, *, poll_s: float = 0.02) -> None:
+                 loop: asyncio.AbstractEventLoop, lifecycle: Lifecycle, *,
+                 poll_s: float = 0.02) -> None:
         super().__init__(name="quartercar-pump", daemon=True)
         self.worker = worker
         self.recorder = recorder
@@ -60,9 +68,7 @@ class Pump(threading.Thread):
         self.stats: dict[str, Any] = {"rate_hz": None, "ticks": 0, "lateness_p50_ms": None,
                                       "lateness_p99_ms": None, "lateness_max_ms": None,
                                       "overruns": 0}
-        self.listeners: list[Callable[[object], None]] = []
-        self.names: dict[int, str] = {}  # run id -> name, set by the rig before a start
-        self.shutting_down = False  # set by the rig as the server stops
+        self.lifecycle = lifecycle
         self._open: _Open | None = None
         self._stopping = threading.Event()
 
@@ -86,10 +92,10 @@ class Pump(threading.Thread):
     def _watch_storage(self, now: float) -> None:
         failure = self.recorder.check(now)
         run = self._open
-        if failure is None or run is None or run.trip is not None:
+        if failure is None or run is None or \
+                not self.lifecycle.storage_tripped(run.run_id, failure.reason):
             return
         self.worker.estop()  # actuator to zero at the loop's next tick; the run ends
-        run.trip = failure.reason
         index = run.rows
         event = {"index": index, "t": index / run.rate_hz, "kind": "trip",
                  "limit": "storage", "reason": failure.reason}
@@ -113,12 +119,12 @@ class Pump(threading.Thread):
         elif isinstance(message, RunStarted):
             self._open = _Open(message.run_id, message.rate_hz)
             self.recorder.mark_running(message.run_id)
-            info = protocol.RunInfo(message.run_id, self.names.get(message.run_id, ""),
-                                    "running")
-            from sim.rigloop import RIG_UNITS
-
-            columns = list(message.columns)
-            text = protocol.run_started(info, columns, [RIG_UNITS[c] for c in columns],
+            live = self.lifecycle.started(message.run_id)
+            info = protocol.RunInfo(message.run_id, live.name if live else "",
+                                    RunStatus.RUNNING)
+            # the columns the loop sends, which the frames carry
+            channels = Channels.of(message.columns)
+            text = protocol.run_started(info, list(channels.names), list(channels.units),
                                         message.rate_hz)
             # when tick 0 is due on the host's monotonic clock (time.perf_counter), so that a
             # client on this host can measure each sample's delay from its tick
@@ -132,34 +138,26 @@ class Pump(threading.Thread):
             self._to_clients(protocol.dumps(text))
         elif isinstance(message, LoopStats):
             self.stats = {k: v for k, v in asdict(message).items() if k != "run_id"}
+            if message.link is not None:
+                self.lifecycle.link_delay(message.run_id, int(message.link["delay_ticks"]))
         elif isinstance(message, RunEnded):
-            message = self._end(message)
-        for listener in self.listeners:
-            listener(message)
+            self._end(message)
 
-    def _end(self, message: RunEnded) -> RunEnded:
+    def _end(self, message: RunEnded) -> Ending:
         run = self._open if self._open is not None and \
             self._open.run_id == message.run_id else None
         self._open = None
-        self.names.pop(message.run_id, None)
-        if run is not None and run.trip is not None:
-            error = f"{run.trip}; {STORAGE_STOPPED}" + (
-                f" ({message.error})" if message.error else "")
-            # metrics null, as for every failed run: they would cover rows never stored
-            message = RunEnded(message.run_id, "failed", None, error, message.trip)
-        elif self.shutting_down and message.status == "stopped":
-            message = RunEnded(message.run_id, "interrupted", message.metrics,
-                               "the server stopped while the run was going", message.trip)
-        # an estop or trip event has been sent already; an interrupted run has none
-        if message.status not in ("estopped", "interrupted"):
+        ending = self.lifecycle.ended(message.run_id, message.status, message.error,
+                                      message.metrics, message.trip)
+        if ending.status not in SILENT_ENDS:
             last = max((run.rows if run is not None else 0) - 1, 0)
             t = last / run.rate_hz if run is not None else 0.0
-            end = {"index": last, "t": t, "kind": message.status, "error": message.error}
+            end = {"index": last, "t": t, "kind": ending.status, "error": ending.error}
             self.recorder.add_event(message.run_id, end)
-            text = protocol.event(message.run_id, last, message.status, error=message.error)
+            text = protocol.event(message.run_id, last, ending.status, error=ending.error)
             self._to_clients(protocol.dumps(text))
-        self.recorder.finish(message.run_id, message.status, message.metrics, message.error)
-        return message
+        self.recorder.finish(message.run_id, ending.status, ending.metrics, ending.error)
+        return ending
 
     def _to_clients(self, item: bytes | str) -> None:
         self.loop.call_soon_threadsafe(self.hub.broadcast, item)

@@ -44,7 +44,9 @@ from typing import Any
 
 import numpy as np
 
+from server.runstatus import RunStatus
 from server.store import Store
+from sim.scenario import Scenario
 
 log = logging.getLogger("quartercar.recorder")
 
@@ -225,13 +227,14 @@ class Recorder(threading.Thread):
 
     # -- request threads: wait at most timeout_s ------------------------------------------
 
-    def create_run(self, name: str, scenario: Mapping[str, Any], parameters: Mapping[str, Any],
-                   columns: Sequence[str], rate_hz: float, pace: str, *,
+    def create_run(self, name: str, scenario: Scenario | Mapping[str, Any],
+                   parameters: Mapping[str, Any], columns: Sequence[str], rate_hz: float,
+                   pace: str, *,
                    timeout_s: float) -> int:
         """Store.create_run in the writer thread. StorageUnavailableError if it failed or took
         longer than timeout_s (a run created later anyway is ended "failed")."""
         def late(run_id: Any) -> None:
-            self.finish(int(run_id), "failed", None,
+            self.finish(int(run_id), RunStatus.FAILED, None,
                         "storage: creating the run took too long; it never started")
 
         call = _Call(lambda: self.store.create_run(name, scenario, parameters, columns,

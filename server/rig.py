@@ -1,32 +1,44 @@
 """The rig as the web side sees it: one loop worker and its supervisor, the run store and its
-recorder, the stream hub, the pump.
+recorder, the stream hub, the pump, and the run's lifecycle (server.lifecycle).
 
 `Rig` is created and closed by the app's lifespan and reached by handlers through
-`get_rig` (RigDep). It owns the rules that span those parts: one live run at a time (409),
-the scenario validated and its size capped before anything is stored (422), gains through
-the safety gate before they reach the loop (409 with the reason), e-stop answered whatever
-else is going on, no run started while the loop process is down or the store cannot write
-(503 with the reason; docs/safety.md §Storage failure, §Loop supervision), and `health()`.
+`get_rig` (RigDep). It owns the rules that span those parts: one live run at a time
+(RigBusy), the scenario validated once and its size capped before anything is stored
+(ParameterError), gains through the safety gate before they reach the loop (GateRefused
+with the reason), e-stop answered whatever else is going on, no run started while the loop
+process is down or the store cannot write (LoopDown, StorageRefused; docs/safety.md
+§Storage failure, §Loop supervision), and `health()`. It raises its own exceptions
+(server.rigerrors), never HTTP ones: server.app maps them to status codes, so the CLI and
+the tests can drive a run through this object alone.
 """
 
 from __future__ import annotations
 
 import asyncio
-import threading
 import time
 from typing import Any
 
-from fastapi import HTTPException, Request
+from fastapi import Request
 
 from server import rigkey
+from server.channels import Channels, for_rig
 from server.hub import StreamHub
+from server.lifecycle import Ending, Lifecycle, LiveRun
 from server.pump import Pump
 from server.recorder import Recorder, StorageFailure, StorageUnavailableError
+from server.rigerrors import (
+    GateRefused,
+    LoopDown,
+    LoopRefused,
+    RigBusy,
+    RigUnreachable,
+    StorageRefused,
+)
+from server.runstatus import LIVE_STATUSES, Pace, RunStatus
 from server.settings import Settings
 from server.store import Store
 from server.supervisor import Supervisor
 from server.worker import (
-    LoopStats,
     LoopWorker,
     RigRefused,
     RigUnavailable,
@@ -48,10 +60,10 @@ class Rig:
         self.store = Store(settings.data)
         self.hub = StreamHub(limit=settings.client_queue_frames)
         self.network = settings.rig != "sim"
+        self.channels: Channels = for_rig(self.network)
         # the gate's model of the rig (sim.gate): a network rig acts at least one period
         # late; a run measures its link's delay (server.netrun) and reports it in LoopStats
         self.delay_ticks = 1 if self.network else 0
-        self._measured_delay_ticks: int | None = None  # the live run's, from its LoopStats
         key = rigkey.load(settings.rig_key_file) if self.network else None
         self.worker = LoopWorker(config, frame_interval_s=settings.frame_interval_s,
                                  rig_url=settings.rig if self.network else None, rig_key=key)
@@ -60,19 +72,17 @@ class Rig:
         self.recorder = Recorder(self.store, stall_s=settings.storage_stall_s,
                                  on_failure=self._storage_failed)
         self.recorder.start()
-        self.pump = Pump(self.worker, self.recorder, self.hub, loop)
+        self.lifecycle = Lifecycle()
+        self.pump = Pump(self.worker, self.recorder, self.hub, loop, self.lifecycle)
         self.supervisor = Supervisor(self.worker, spare=settings.loop_spare)
-        self._lock = threading.Lock()  # never held while waiting for the loop or the disk
-        self._live: tuple[int, Scenario] | None = None
-        self._starting = False
         self._live_gains: dict[str, Any] = {}  # accepted live changes, for the gate
-        self.pump.listeners.append(self._on_message)
         self.pump.start()
         self.supervisor.start()
 
     def close(self) -> None:
-        # a run cut short by the server stopping is "interrupted" (SPEC 7), not "stopped"
-        self.pump.shutting_down = True
+        # a run cut short by the server stopping is "interrupted" (docs/api.md §Run
+        # statuses), not "stopped"
+        self.lifecycle.server_stopping()
         self.supervisor.stop()
         self.supervisor.join(timeout=10.0)
         self.worker.close()
@@ -84,41 +94,42 @@ class Rig:
 
     # -- runs -----------------------------------------------------------------------------
 
-    def start_run(self, *, scenario: dict[str, Any] | None, preset: str | None,
-                  pace: str | None) -> dict[str, Any]:
+    def scenario_of(self, scenario: dict[str, Any] | None, preset: str | None) -> Scenario:
+        """The request's test, validated once (ParameterError on any bad field)."""
+        if (scenario is None) == (preset is None):
+            raise ParameterError("scenario", "give exactly one of scenario or preset")
         if preset is not None:
             from sim.presets import preset as preset_scenario
 
             scenario = preset_scenario(preset)
         assert scenario is not None
-        validated = scenario_from_mapping(scenario)  # 422 on any bad field, nothing stored
-        chosen = pace or self.settings.pace
-        if self.network:
+        return scenario_from_mapping(scenario)
+
+    def start_run(self, scenario: Scenario, pace: Pace | str | None = None) -> dict[str, Any]:
+        """Store the validated test and hand it to the loop: {"id", "status": "queued"}.
+        ParameterError, GateRefused, RigBusy, LoopRefused, LoopDown, RigUnreachable or
+        StorageRefused, with nothing left live."""
+        chosen = Pace(pace or self.settings.pace)  # ValueError cannot come: API and
+        if self.network:                            # settings take only a Pace's text
             from sim.rigloop import check_rig_scenario
 
-            check_rig_scenario(validated)  # 422: a rig has a voice coil and no true state
-            if chosen != "realtime":
+            check_rig_scenario(scenario)  # a rig has a voice coil and no true state
+            if chosen is not Pace.REALTIME:
                 raise ParameterError("pace", "a network rig runs in real time: use realtime")
             from sim.gate import check_gains
 
             # real hardware: the test's own gains must be stable with the rig's least delay;
             # the loop judges them again with the delay it measures (RigRefused below)
-            verdict = check_gains(validated, self.config, delay_ticks=self.delay_ticks)
+            verdict = check_gains(scenario, self.config, delay_ticks=self.delay_ticks)
             if not verdict.stable:
-                raise HTTPException(409, f"the gate refuses this test on the network rig: "
-                                    f"{verdict.reason}")
-        self.check_run_size(validated)
-        with self._lock:
-            if self._live is not None:
-                raise HTTPException(409, f"run {self._live[0]} holds the rig; stop it first")
-            if self._starting:
-                raise HTTPException(409, "another run is being started")
-            self._starting = True
+                raise GateRefused(f"the gate refuses this test on the network rig: "
+                                  f"{verdict.reason}")
+        self.check_run_size(scenario)
+        self.lifecycle.reserve()
         try:
-            return self._start(validated, chosen)
+            return self._start(scenario, chosen)
         finally:
-            with self._lock:
-                self._starting = False
+            self.lifecycle.release()
 
     def check_run_size(self, scenario: Scenario) -> None:
         """ParameterError (422) for a run over the cap: duration_s × control_rate_hz at most
@@ -132,85 +143,72 @@ class Rig:
                 f"samples exceeds this server's max_run_samples = {cap} "
                 f"(QUARTERCAR_MAX_RUN_SAMPLES), got {scenario.duration_s:g}"))
 
-    def _start(self, validated: Scenario, chosen: str) -> dict[str, Any]:
-        """The start, with this thread the only one starting (`_starting`)."""
+    def _start(self, scenario: Scenario, pace: Pace) -> dict[str, Any]:
+        """The start, with this thread the only one starting (Lifecycle.reserve)."""
         down = self.loop_problem()
         if down is not None:  # refused before anything is stored
-            raise HTTPException(503, f"{down}; try again in a few seconds")
+            raise LoopDown(f"{down}; try again in a few seconds")
         if self.recorder.failure is not None:
             still = self.recorder.probe(STORE_TIMEOUT_S)
             if still is not None:
-                raise HTTPException(503, refused_for(still))
-        from sim.rigloop import RIG_COLUMNS
-        from sim.simulator import COLUMNS
-
+                raise StorageRefused(refused_for(still))
         try:
-            run_id = self.recorder.create_run(validated.name, validated.to_mapping(),
-                                              self.config.describe(),
-                                              RIG_COLUMNS if self.network else COLUMNS,
-                                              validated.control_rate_hz, chosen,
+            run_id = self.recorder.create_run(scenario.name, scenario,
+                                              self.config.describe(), self.channels.names,
+                                              scenario.control_rate_hz, pace,
                                               timeout_s=STORE_TIMEOUT_S)
         except StorageUnavailableError as exc:
             latched = self.recorder.failure
-            raise HTTPException(503, refused_for(latched) if latched else str(exc)) from exc
-        self.pump.names[run_id] = validated.name
-        with self._lock:  # live before the loop can end it: its RunEnded clears this
-            self._live = (run_id, validated)
-            self._live_gains = {}
-            self._measured_delay_ticks = None
+            raise StorageRefused(refused_for(latched) if latched else str(exc)) from exc
+        # live before the loop can end it: its RunEnded clears this
+        self.lifecycle.queued(run_id, scenario, self.channels, pace)
+        self._live_gains = {}
         try:
-            self.worker.start_run(run_id, validated.to_mapping(), chosen)
+            # the loop takes the Scenario once the loop split lands
+            self.worker.start_run(run_id, scenario.to_mapping(), pace)
         except WorkerError as exc:
-            with self._lock:
-                if self._live is not None and self._live[0] == run_id:
-                    self._live = None
-            self.pump.names.pop(run_id, None)
+            refusal: Exception
             if isinstance(exc, WorkerBusy):
-                self.recorder.finish(run_id, "failed", None, "the rig was busy")
-                raise HTTPException(409, str(exc)) from exc
-            if isinstance(exc, RigRefused):  # the measured link is too slow for these gains
-                self.recorder.finish(run_id, "failed", None, str(exc))
-                raise HTTPException(409, str(exc)) from exc
-            if isinstance(exc, RigUnavailable):  # the agent is not there, or does not fit
-                self.recorder.finish(run_id, "failed", None, str(exc))
-                raise HTTPException(503, str(exc)) from exc
-            # the loop process is gone: the supervisor restarts it
-            self.recorder.finish(run_id, "failed", None, f"the rig's loop failed: {exc}")
-            raise HTTPException(503, f"the rig's loop is not running ({exc}); it is being "
-                                "restarted: try again in a few seconds") from exc
+                error, refusal = "the rig was busy", RigBusy(str(exc))
+            elif isinstance(exc, RigRefused):  # the measured link is too slow for the gains
+                error, refusal = str(exc), LoopRefused(str(exc))
+            elif isinstance(exc, RigUnavailable):  # the agent is not there, or does not fit
+                error, refusal = str(exc), RigUnreachable(str(exc))
+            else:  # the loop process is gone: the supervisor restarts it
+                error = f"the rig's loop failed: {exc}"
+                refusal = LoopDown(f"the rig's loop is not running ({exc}); it is being "
+                                   "restarted: try again in a few seconds")
+            self._finish(self.lifecycle.refused(run_id, error))
+            raise refusal from exc
         except BaseException as exc:  # e.g. a ParameterError from the loop: nothing runs
-            with self._lock:
-                self._live = None
-            self.pump.names.pop(run_id, None)
-            self.recorder.finish(run_id, "failed", None, f"the loop refused the run: {exc}")
+            self._finish(self.lifecycle.refused(run_id, f"the loop refused the run: {exc}"))
             raise
-        return {"id": run_id, "status": "queued"}
+        return {"id": run_id, "status": RunStatus.QUEUED}
+
+    def _finish(self, ending: Ending) -> None:
+        self.recorder.finish(ending.run_id, ending.status, ending.metrics, ending.error)
 
     def stop_run(self, run_id: int) -> dict[str, Any]:
-        with self._lock:
-            if self._live is None or self._live[0] != run_id:
-                raise HTTPException(409, f"run {run_id} is not running")
+        self.lifecycle.require_live(run_id)
         try:
             self.worker.stop_run(run_id)
         except WorkerError as exc:
-            raise HTTPException(409, str(exc)) from exc
-        return {"id": run_id, "status": "stopped"}
+            raise LoopRefused(str(exc)) from exc
+        return {"id": run_id, "status": RunStatus.STOPPED}
 
     def estop(self, pressed_at: float | None = None) -> tuple[int, int | None]:
         """Press the e-stop: shared memory only, never waits (server.estop answers it).
         (the press's number for worker.estop_ack, the live run's id or None)."""
         number = self.worker.estop(pressed_at)
-        live = self._live
-        return number, live[0] if live else None
+        live = self.lifecycle.live
+        return number, live.run_id if live else None
 
     def change_gains(self, run_id: int, loop: str, gains: dict[str, Any]) -> dict[str, Any]:
         from sim.gate import MAX_DELAY_TICKS, check_gains
         from sim.pid import PidGains
 
-        with self._lock:
-            if self._live is None or self._live[0] != run_id:
-                raise HTTPException(409, f"run {run_id} is not running")
-            scenario = self._live[1]
+        live = self.lifecycle.require_live(run_id)
+        scenario = live.scenario
         kwargs: dict[str, Any] = {}
         applied: dict[str, Any] = dict(gains)
         if loop in ("force_pid", "position_pid"):
@@ -230,22 +228,22 @@ class Rig:
         # the gate judges the loop as it will be: earlier live changes, then this one, with
         # the delay the loop measures now (the loop trips the run should it grow beyond the
         # new gains' delay margin)
-        delay = max(self.delay_ticks, self._measured_delay_ticks or 0)
+        delay = max(self.delay_ticks, live.delay_ticks or 0)
         verdict = check_gains(scenario, self.config, **{**self._live_gains, **kwargs},
                               delay_ticks=min(delay, MAX_DELAY_TICKS))
         if not verdict.stable:
-            raise HTTPException(409, verdict.reason)
+            raise GateRefused(verdict.reason)
         try:
             index = self.worker.set_gains(loop, applied, run_id=run_id)
         except WorkerError as exc:
-            raise HTTPException(409, str(exc)) from exc
+            raise LoopRefused(str(exc)) from exc
         self._live_gains.update(kwargs)
         return {"loop": loop, "gains": applied, "index": index, "gate": verdict.reason}
 
     @property
-    def live(self) -> tuple[int, Scenario] | None:
-        """(run id, scenario) of the run holding the rig, if any."""
-        return self._live
+    def live(self) -> LiveRun | None:
+        """The run holding the rig, if any: its id, scenario, channels, pace, status."""
+        return self.lifecycle.live
 
     def stats(self) -> dict[str, Any]:
         return {"loop": dict(self.pump.stats), "clients": self.hub.stats()}
@@ -295,18 +293,6 @@ class Rig:
         # any thread (the recorder's, the pump's): only the shared-memory e-stop, no lock
         self.worker.estop()
 
-    def _on_message(self, message: object) -> None:
-        from server.worker import RunEnded
-
-        if isinstance(message, LoopStats) and message.link is not None:
-            live = self._live
-            if live is not None and live[0] == message.run_id:
-                self._measured_delay_ticks = int(message.link["delay_ticks"])
-        if isinstance(message, RunEnded):
-            with self._lock:
-                if self._live is not None and self._live[0] == message.run_id:
-                    self._live = None
-
 
 STORE_TIMEOUT_S = 2.0
 """How long a start request waits for the store (the probe, creating the run)."""
@@ -318,7 +304,7 @@ def refused_for(failure: StorageFailure) -> str:
 
 
 def _overlay(run: dict[str, Any], ended: tuple[str, str | None] | None) -> None:
-    if ended is not None and run["status"] in ("queued", "running"):
+    if ended is not None and run["status"] in LIVE_STATUSES:
         run["status"], error = ended
         if "error" in run:
             run["error"] = error

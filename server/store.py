@@ -1,40 +1,16 @@
-"""Runs on disk (SPEC 11): one SQLite database, ``runs.sqlite``, in the data folder.
+"""Runs on disk (docs/storage.md): one SQLite database, ``runs.sqlite``, in the data folder;
+its tables and versions are server.storeschema's, its reads server.storereads'.
 
-    runs     one row per run: name, status, error, created_at/started_at/ended_at (ISO 8601
-             UTC), n_samples and duration_s recorded so far, scenario, parameters (the rig's
-             describe()), metrics and columns as JSON, rate_hz, pace
-    events   (run_id, seq): the tick index, t, kind, and the rest of the event as JSON
-    samples  (run_id, first_index): n_rows trace rows as one BLOB of little-endian float64,
-             row after row; a run's chunks are contiguous from index 0, with no gap
+Every call that writes is one transaction, committed and synced before it returns (WAL,
+synchronous=FULL); on opening, every run left "queued" or "running" becomes "interrupted",
+its samples kept. One process owns the folder (StoreBusyError for a second Store on it);
+inside it any thread may call any method. Why, and what a crash loses:
+docs/design/run-lifecycle.md §Storage.
 
-Durability. WAL journal, synchronous=FULL: every call that writes is one transaction,
-committed and synced before it returns, so a killed server (SIGKILL, a crash) or a power cut
-loses nothing that was committed; the server appends at least every 0.5 s (SPEC 11). FULL
-costs about 0.3 ms per append here (NORMAL would save that and risk the commits since the
-last checkpoint on a power cut).
-On opening, every run left "queued" or "running" becomes "interrupted", its samples kept.
-
-Concurrency. One process owns the folder (an exclusive lock on ``runs.sqlite.lock``; a
-second Store on the same folder gets StoreBusyError, since it would mark the first one's
-live run interrupted). Inside it, any thread may call any method:
-
-- writes share one connection behind a lock (BEGIN IMMEDIATE ... COMMIT): the writers of one
-  process queue here instead of on SQLite's busy timeout;
-- reads take a connection from a small pool of idle ones (opening one when none is idle)
-  and give it back, each read one short transaction. A pool rather than one connection per
-  thread (threading.local) because the server's request threads come and go (anyio's idle
-  workers exit), and a per-thread connection would outlive its thread until close().
-
-WAL lets the readers go on while the writer commits. iter_csv() reads the run's sample count
-once when called and then streams exactly that prefix, a few blocks at a time, each block in
-its own short transaction: committed samples never change, so the prefix is consistent
-while the writer appends, and no long read transaction holds back WAL checkpoints while a
-slow client downloads.
-
-Storage failure. A write raises sqlite3.Error (e.g. "database or disk is full") or OSError
-when the storage fails; `probe(n)` tells whether there is room again and `limit_size` caps
-the database (SQLite's own limit, which fails as a full disk does): server/recorder.py uses
-them for the storage trip (docs/safety.md §Storage failure).
+A write raises sqlite3.Error (e.g. "database or disk is full") or OSError when the storage
+fails; `probe(n)` tells whether there is room again and `limit_size` caps the database
+(SQLite's own limit, which fails as a full disk does): server/recorder.py uses them for the
+storage trip (docs/safety.md §Storage failure).
 
 JSON fields are strict JSON: numpy values become Python ones and non-finite floats null.
 """
@@ -44,83 +20,42 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import numbers
 import os
 import sqlite3
-import sys
 import threading
 from collections.abc import Iterator, Mapping, Sequence
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any, TypeGuard
+from typing import Any
 
 import numpy as np
 
-from server import tracecsv
+from server import storereads, tracecsv
+from server.runstatus import END_STATUSES, INTERRUPTED_ERROR, Pace, RunStatus
+from server.storeschema import (
+    DATABASE,
+    LOCK_FILE,
+    SCHEMA_VERSION,
+    STATUSES,
+    StoreBusyError,
+    lock_folder,
+    prepare,
+    recover,
+)
+from server.storevalues import is_integer, is_real, now_iso, to_json
+from sim.scenario import Scenario
 
-DATABASE = "runs.sqlite"
-LOCK_FILE = "runs.sqlite.lock"
+__all__ = ["DATABASE", "END_STATUSES", "INTERRUPTED", "LOCK_FILE", "PACES", "PROBE_FILE",
+           "SCHEMA_VERSION", "STATUSES", "Store", "StoreBusyError", "UnknownRunError"]
+
 PROBE_FILE = "probe.tmp"
 """Written and removed by Store.probe."""
-SCHEMA_VERSION = 1
-"""PRAGMA user_version of the database this module writes; a newer one is refused."""
-STATUSES = ("queued", "running", "finished", "stopped", "estopped", "failed", "interrupted")
-"""Run statuses, SPEC 7."""
-END_STATUSES = ("finished", "stopped", "estopped", "failed", "interrupted")
-PACES = ("realtime", "fast")
-INTERRUPTED = "the server stopped while the run was going"
+PACES: tuple[str, ...] = tuple(Pace)
+INTERRUPTED = INTERRUPTED_ERROR
 CSV_CHUNK_ROWS = 8192
 BUSY_TIMEOUT_S = 10.0
 """How long a statement waits for another process's write lock before failing."""
 IDLE_READERS = 8
 """Read connections kept open for reuse; more may be open while many threads read."""
-
-_SCHEMA = f"""
-CREATE TABLE runs (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    name TEXT NOT NULL,
-    status TEXT NOT NULL CHECK (status IN ({", ".join(f"'{s}'" for s in STATUSES)})),
-    error TEXT,
-    created_at TEXT NOT NULL,
-    started_at TEXT,
-    ended_at TEXT,
-    n_samples INTEGER NOT NULL DEFAULT 0,
-    duration_s REAL NOT NULL DEFAULT 0.0,
-    scenario TEXT NOT NULL,
-    parameters TEXT NOT NULL,
-    metrics TEXT,
-    columns TEXT NOT NULL,
-    rate_hz REAL NOT NULL,
-    pace TEXT NOT NULL
-);
-CREATE TABLE events (
-    run_id INTEGER NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
-    seq INTEGER NOT NULL,
-    "index" INTEGER NOT NULL,
-    t REAL NOT NULL,
-    kind TEXT NOT NULL,
-    data TEXT NOT NULL,
-    PRIMARY KEY (run_id, seq)
-);
-CREATE TABLE samples (
-    run_id INTEGER NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
-    first_index INTEGER NOT NULL,
-    n_rows INTEGER NOT NULL CHECK (n_rows > 0),
-    data BLOB NOT NULL,
-    PRIMARY KEY (run_id, first_index)
-);
-PRAGMA user_version = {SCHEMA_VERSION};
-"""
-
-_RUN_FIELDS = (
-    "id, name, status, error, created_at, started_at, ended_at, n_samples, duration_s, "
-    "scenario, parameters, metrics, columns, rate_hz, pace"
-)
-_LIST_FIELDS = "id, name, status, created_at, duration_s, metrics"
-
-
-class StoreBusyError(RuntimeError):
-    """Another process has the data folder open."""
 
 
 class UnknownRunError(LookupError):
@@ -150,15 +85,16 @@ class Store:
         self._pool_lock = threading.Lock()
         self._idle: list[sqlite3.Connection] = []
         self._closed = False
-        self._lock_file = _lock_folder(self.folder / LOCK_FILE)
+        self._lock_file = lock_folder(self.folder / LOCK_FILE)
         self._writer: sqlite3.Connection | None = None
         try:
             self._writer = self._connect()
             mode = self._writer.execute("PRAGMA journal_mode = WAL").fetchone()[0]
             if mode != "wal":
                 raise RuntimeError(f"{self.path}: SQLite cannot use WAL here (got {mode!r})")
-            self._create_schema()
-            self.recovered = self._recover()
+            prepare(self._writer, self.path)
+            with self._write() as db:
+                self.recovered = recover(db)
         except BaseException:
             self.close()
             raise
@@ -211,28 +147,6 @@ class Store:
                 return
         db.close()
 
-    def _create_schema(self) -> None:
-        with self._write() as db:
-            version = db.execute("PRAGMA user_version").fetchone()[0]
-            if version > SCHEMA_VERSION:
-                raise RuntimeError(
-                    f"{self.path} has schema version {version}, newer than this quartercar's "
-                    f"{SCHEMA_VERSION}"
-                )
-            if version == 0:
-                for statement in _SCHEMA.split(";"):
-                    if statement.strip():
-                        db.execute(statement)
-
-    def _recover(self) -> int:
-        with self._write() as db:
-            cursor = db.execute(
-                "UPDATE runs SET status = 'interrupted', error = ? "
-                "WHERE status IN ('queued', 'running')",
-                (INTERRUPTED,),
-            )
-            return cursor.rowcount
-
     def size_bytes(self) -> int:
         """The database's size now (pages × page size, the WAL's pages included)."""
         with self._read() as db:
@@ -255,7 +169,7 @@ class Store:
         now, both in the folder's file system (a file of that size is written, synced and
         removed) and in the database (a row of that size is inserted and rolled back).
         Writes nothing that stays."""
-        if not _is_integer(n_bytes) or n_bytes < 0:
+        if not is_integer(n_bytes) or n_bytes < 0:
             raise ValueError(f"n_bytes must be an integer >= 0, got {n_bytes!r}")
         path = self.folder / PROBE_FILE
         try:
@@ -310,13 +224,16 @@ class Store:
     def create_run(
         self,
         name: str,
-        scenario: Mapping[str, Any],
+        scenario: Scenario | Mapping[str, Any],
         parameters: Mapping[str, Any],
         columns: Sequence[str],
         rate_hz: float,
         pace: str,
     ) -> int:
-        """A new run, status "queued"; its id (ids are never reused)."""
+        """A new run, status "queued"; its id (ids are never reused). A validated Scenario
+        is stored as its mapping (Scenario.to_mapping)."""
+        if isinstance(scenario, Scenario):
+            scenario = scenario.to_mapping()
         if not isinstance(name, str):
             raise ValueError(f"name must be text, got {type(name).__name__}")
         for field, value in (("scenario", scenario), ("parameters", parameters)):
@@ -328,16 +245,16 @@ class Store:
         if len(set(columns)) != len(columns):
             raise ValueError(f"columns must be distinct, got {columns}")
         tracecsv.header_line(columns)  # refuses names that cannot head a CSV column
-        if not _is_real(rate_hz) or not (math.isfinite(rate_hz) and rate_hz > 0):
+        if not is_real(rate_hz) or not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
         if pace not in PACES:
             raise ValueError(f"pace must be one of {', '.join(PACES)}, got {pace!r}")
         with self._write() as db:
             cursor = db.execute(
                 "INSERT INTO runs (name, status, created_at, scenario, parameters, columns, "
-                "rate_hz, pace) VALUES (?, 'queued', ?, ?, ?, ?, ?, ?)",
-                (name, _now(), _json(scenario), _json(parameters), _json(columns),
-                 float(rate_hz), pace),
+                "rate_hz, pace) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (name, RunStatus.QUEUED, now_iso(), to_json(scenario), to_json(parameters),
+                 to_json(columns), float(rate_hz), pace),
             )  # fmt: skip
             run_id = cursor.lastrowid
         if run_id is None:  # cannot happen: an INSERT into a rowid table sets it
@@ -348,11 +265,11 @@ class Store:
         """queued → running, started_at now."""
         with self._write() as db:
             status = self._status(db, run_id)
-            if status != "queued":
+            if status != RunStatus.QUEUED:
                 raise ValueError(f"run {run_id} is {status}; only a queued run can start")
             db.execute(
-                "UPDATE runs SET status = 'running', started_at = ? WHERE id = ?",
-                (_now(), run_id),
+                "UPDATE runs SET status = ?, started_at = ? WHERE id = ?",
+                (RunStatus.RUNNING, now_iso(), run_id),
             )
 
     def finish(
@@ -362,7 +279,8 @@ class Store:
         metrics: Mapping[str, Any] | None = None,
         error: str | None = None,
     ) -> None:
-        """End a queued or running run with an end status of SPEC 7, ended_at now."""
+        """End a queued or running run with an end status (docs/api.md §Run statuses),
+        ended_at now."""
         if status not in STATUSES:
             raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
         if status not in END_STATUSES:
@@ -377,7 +295,7 @@ class Store:
                 raise ValueError(f"run {run_id} has already ended ({current})")
             db.execute(
                 "UPDATE runs SET status = ?, metrics = ?, error = ?, ended_at = ? WHERE id = ?",
-                (status, None if metrics is None else _json(metrics), error, _now(), run_id),
+                (status, None if metrics is None else to_json(metrics), error, now_iso(), run_id),
             )
 
     def add_event(self, run_id: int, event: Mapping[str, Any]) -> int:
@@ -386,13 +304,13 @@ class Store:
         Events keep the order in which they were added; the event's seq number is returned.
         """
         index, t, kind = event.get("index"), event.get("t"), event.get("kind")
-        if not _is_integer(index) or index < 0:
+        if not is_integer(index) or index < 0:
             raise ValueError(f"event index must be an integer >= 0, got {index!r}")
-        if not _is_real(t) or not math.isfinite(t):
+        if not is_real(t) or not math.isfinite(t):
             raise ValueError(f"event t must be a finite number, got {t!r}")
         if not isinstance(kind, str) or not kind:
             raise ValueError(f"event kind must be non-empty text, got {kind!r}")
-        data = _json({k: v for k, v in event.items() if k not in ("index", "t", "kind")})
+        data = to_json({k: v for k, v in event.items() if k not in ("index", "t", "kind")})
         with self._write() as db:
             self._status(db, run_id)
             seq: int = db.execute(
@@ -412,7 +330,7 @@ class Store:
         ended (ValueError otherwise: a writer's bug must not corrupt a run). n = 0 stores
         nothing.
         """
-        if not _is_integer(first_index) or first_index < 0:
+        if not is_integer(first_index) or first_index < 0:
             raise ValueError(f"first_index must be an integer >= 0, got {first_index!r}")
         if not isinstance(rows, np.ndarray) or rows.ndim != 2 or rows.dtype.kind not in "fiu":
             raise ValueError("rows must be a two-dimensional array of real numbers")
@@ -462,173 +380,39 @@ class Store:
         """The run with its events in order, or None. duration_s = (n_samples − 1) / rate_hz:
         the t of the last row recorded so far (t = index / rate_hz)."""
         with self._read() as db:
-            found = db.execute(f"SELECT {_RUN_FIELDS} FROM runs WHERE id = ?", (run_id,))
-            row = found.fetchone()
-            if row is None:
-                return None
-            events = db.execute(
-                'SELECT "index", t, kind, data FROM events WHERE run_id = ? ORDER BY seq',
-                (run_id,),
-            ).fetchall()
-        names = [name.strip() for name in _RUN_FIELDS.split(",")]
-        run = dict(zip(names, row, strict=True))
-        for field in ("scenario", "parameters", "metrics", "columns"):
-            if run[field] is not None:
-                run[field] = json.loads(run[field])
-        run["events"] = [
-            {"index": index, "t": t, "kind": kind, **json.loads(data)}
-            for index, t, kind, data in events
-        ]
-        return run
+            return storereads.get_run(db, run_id)
 
     def list_runs(self, limit: int = 200) -> list[dict[str, Any]]:
         """Up to ``limit`` runs, newest first: id, name, status, created_at, duration_s,
         metrics."""
-        if not _is_integer(limit) or limit < 1:
+        if not is_integer(limit) or limit < 1:
             raise ValueError(f"limit must be an integer >= 1, got {limit!r}")
         with self._read() as db:
-            rows = db.execute(
-                f"SELECT {_LIST_FIELDS} FROM runs ORDER BY id DESC LIMIT ?", (int(limit),)
-            ).fetchall()
-        return [
-            {
-                "id": run_id,
-                "name": name,
-                "status": status,
-                "created_at": created_at,
-                "duration_s": duration_s,
-                "metrics": None if metrics is None else json.loads(metrics),
-            }
-            for run_id, name, status, created_at, duration_s, metrics in rows
-        ]
+            return storereads.list_runs(db, limit)
 
     def sample_count(self, run_id: int) -> int:
         """Rows stored for the run so far; 0 for an unknown run."""
         with self._read() as db:
-            found = db.execute("SELECT n_samples FROM runs WHERE id = ?", (run_id,)).fetchone()
-        return 0 if found is None else int(found[0])
+            return storereads.sample_count(db, run_id)
 
     def read_samples(self, run_id: int, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Rows start … stop − 1 (stop clipped to what is stored) as (n, len(columns)) float64;
         an unknown run gives shape (0, 0)."""
-        if not _is_integer(start) or start < 0:
+        if not is_integer(start) or start < 0:
             raise ValueError(f"start must be an integer >= 0, got {start!r}")
-        if stop is not None and (not _is_integer(stop) or stop < 0):
+        if stop is not None and (not is_integer(stop) or stop < 0):
             raise ValueError(f"stop must be an integer >= 0 or None, got {stop!r}")
         with self._read() as db:
-            found = db.execute(
-                "SELECT n_samples, columns FROM runs WHERE id = ?", (run_id,)
-            ).fetchone()
-            if found is None:
-                return np.empty((0, 0))
-            stored, width = found[0], len(json.loads(found[1]))
-            stop = stored if stop is None else min(stop, stored)
-            if start >= stop:
-                return np.empty((0, width))
-            first = db.execute(
-                "SELECT MAX(first_index) FROM samples WHERE run_id = ? AND first_index <= ?",
-                (run_id, start),
-            ).fetchone()[0]
-            parts = [
-                block[max(start - at, 0) : stop - at]
-                for at, block in _blocks(db, run_id, first or 0, stop, width)
-            ]
-        out = np.concatenate(parts, dtype=np.float64) if parts else np.empty((0, width))
-        if len(out) != stop - start:
-            raise RuntimeError(f"run {run_id}: rows {start}…{stop - 1} are not all stored")
-        return out
+            return storereads.read_samples(db, run_id, start, stop)
 
     def iter_csv(self, run_id: int, chunk_rows: int = CSV_CHUNK_ROWS) -> Iterator[str]:
         """The run's trace as CSV text pieces (server/tracecsv.py): the header, then the rows
         recorded when this is called, about ``chunk_rows`` rows a piece (whole stored chunks:
         at most chunk_rows plus one stored chunk in memory). Nothing for an unknown run."""
-        if not _is_integer(chunk_rows) or chunk_rows < 1:
+        if not is_integer(chunk_rows) or chunk_rows < 1:
             raise ValueError(f"chunk_rows must be an integer >= 1, got {chunk_rows!r}")
         with self._read() as db:
-            found = db.execute(
-                "SELECT n_samples, columns FROM runs WHERE id = ?", (run_id,)
-            ).fetchone()
-        if found is None:
+            shape = storereads.stored_shape(db, run_id)
+        if shape is None:
             return iter(())
-        return self._csv_pieces(run_id, found[0], json.loads(found[1]), int(chunk_rows))
-
-    def _csv_pieces(
-        self, run_id: int, stored: int, columns: list[str], chunk_rows: int
-    ) -> Iterator[str]:
-        yield tracecsv.header_line(columns)
-        at = 0  # always the first index of a stored chunk: chunks are read whole
-        while at < stored:
-            with self._read() as db:
-                blocks = list(_blocks(db, run_id, at, min(at + chunk_rows, stored), len(columns)))
-            if not blocks or blocks[0][0] != at:
-                raise RuntimeError(f"run {run_id}: the samples from index {at} are missing")
-            at = blocks[-1][0] + len(blocks[-1][1])
-            yield tracecsv.format_rows(np.concatenate([b for _, b in blocks]))
-
-
-def _blocks(
-    db: sqlite3.Connection, run_id: int, first: int, stop: int, width: int
-) -> Iterator[tuple[int, np.ndarray]]:
-    """(first_index, rows) of the stored chunks that start in [first, stop), in order."""
-    cursor = db.execute(
-        "SELECT first_index, n_rows, data FROM samples "
-        "WHERE run_id = ? AND first_index >= ? AND first_index < ? ORDER BY first_index",
-        (run_id, first, stop),
-    )
-    for at, n, blob in cursor:
-        yield at, np.frombuffer(blob, dtype="<f8").reshape(n, width)
-
-
-def _lock_folder(path: Path) -> IO[bytes] | None:
-    """An open lock file holding an exclusive lock on the data folder (POSIX; released when
-    closed or when the process dies, SIGKILL included). None where flock does not exist."""
-    if sys.platform == "win32":
-        return None
-    import fcntl
-
-    handle = open(path, "ab")  # noqa: SIM115 (kept open while the store is)
-    try:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        handle.close()
-        raise StoreBusyError(
-            f"the data folder {path.parent} is in use by another quartercar process"
-        ) from None
-    except BaseException:
-        handle.close()
-        raise
-    return handle
-
-
-def _now() -> str:
-    """The current time, ISO 8601 UTC to the millisecond: 2024-05-01T12:00:00.123Z."""
-    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
-
-
-def _is_integer(value: object) -> TypeGuard[int]:
-    """An int or numpy integer, not a bool."""
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
-
-
-def _is_real(value: object) -> TypeGuard[float]:
-    """A real number (int, float or numpy), not a bool."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
-
-
-def _json(value: object) -> str:
-    return json.dumps(_plain(value), allow_nan=False, ensure_ascii=False, separators=(",", ":"))
-
-
-def _plain(value: object) -> object:
-    """``value`` with numpy scalars and arrays as Python values, non-finite floats as None."""
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    elif isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {key: _plain(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(item) for item in value]
-    return value
+        return storereads.csv_pieces(self._read, run_id, shape[0], shape[1], int(chunk_rows))

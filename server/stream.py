@@ -1,6 +1,7 @@
-"""WebSocket /api/stream: the qcs1 live stream of SPEC 8 (docs/stream-protocol.md).
+"""WebSocket /api/stream: the qcs1 live stream (docs/stream-protocol.md).
 
-On connect: hello (the current run, channels, units, rate). Then whatever the hub queues for
+On connect: hello (the current run, and the channels, units and rate its frames carry; with
+no run, the channels this server's rig would carry). Then whatever the hub queues for
 this client: run_started, events, stats (text) and sample frames (binary), sent by this
 connection's own task so that a slow client only ever delays itself. A client may send
 {"type": "ping"}; it gets {"type": "pong"}.
@@ -24,17 +25,20 @@ from server import protocol
 from server.auth import websocket_token_ok
 from server.ratelimit import CLOSE_CODE, CLOSE_REASON, MessageLimit, Verdict
 from server.rig import Rig
+from server.runstatus import RunStatus
 
 router = APIRouter()
 
 
 def hello_message(rig: Rig) -> str:
-    from sim.simulator import COLUMNS, UNITS
-
+    """The hello of a client joining now: the live run's own channels (a network rig's
+    frames carry more than the simulator's), else those of the rig this server drives."""
     live = rig.live
-    info = protocol.RunInfo(live[0], live[1].name, "running") if live else None
-    rate = live[1].control_rate_hz if live else None
-    return protocol.dumps(protocol.hello(info, COLUMNS, [UNITS[c] for c in COLUMNS], rate))
+    info = protocol.RunInfo(live.run_id, live.name, RunStatus.RUNNING) if live else None
+    rate = live.scenario.control_rate_hz if live else None
+    channels = live.channels if live else rig.channels
+    return protocol.dumps(protocol.hello(info, list(channels.names), list(channels.units),
+                                         rate))
 
 
 @router.websocket("/api/stream")

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server import tracecsv
+from server import storeschema, tracecsv
 from server.cli import main
 from server.store import (
     DATABASE,
@@ -153,9 +153,10 @@ def test_run_round_trip(store: Store) -> None:
     json.dumps(ended, allow_nan=False)  # strict JSON, as the HTTP API sends it
 
 
-def test_statuses_are_those_of_the_spec(store: Store) -> None:
+def test_statuses_are_those_of_the_api(store: Store) -> None:
     assert set(STATUSES) == {
-        "queued", "running", "finished", "stopped", "estopped", "failed", "interrupted",
+        "queued", "running", "finished", "stopped", "estopped", "tripped", "failed",
+        "interrupted",
     }  # fmt: skip
     run_id = new_run(store)
     for bad in ("done", "FINISHED", "", "queued", "running"):
@@ -506,3 +507,79 @@ def test_probe_needs_room_and_leaves_nothing(store: Store) -> None:
     assert store.sample_count(run_id) == 0
     store.append_samples(run_id, 0, pattern(0, 2000))  # the refused write left no trace
     np.testing.assert_array_equal(store.read_samples(run_id), pattern(0, 2000))
+
+
+# --- tripped, and databases written before it ---------------------------------------------
+
+_V1_RUNS = """CREATE TABLE runs (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, name TEXT NOT NULL,
+    status TEXT NOT NULL CHECK (status IN ('queued', 'running', 'finished', 'stopped',
+                                           'estopped', 'failed', 'interrupted')),
+    error TEXT, created_at TEXT NOT NULL, started_at TEXT, ended_at TEXT,
+    n_samples INTEGER NOT NULL DEFAULT 0, duration_s REAL NOT NULL DEFAULT 0.0,
+    scenario TEXT NOT NULL, parameters TEXT NOT NULL, metrics TEXT, columns TEXT NOT NULL,
+    rate_hz REAL NOT NULL, pace TEXT NOT NULL)"""
+
+
+def _version_1_database(folder: Path) -> None:
+    """A database as the first schema wrote it: a run a limit trip ended ("estopped" with a
+    trip event and samples), a run left running by a crash; the id counter at 5."""
+    folder.mkdir(parents=True)
+    db = sqlite3.connect(folder / DATABASE)
+    try:
+        db.execute("PRAGMA journal_mode = WAL")
+        db.execute(_V1_RUNS)
+        for statement in storeschema.TABLES[1:]:
+            db.execute(statement)
+        columns = json.dumps(list(COLUMNS))
+        for run_id, status in ((4, "estopped"), (5, "running")):
+            db.execute(
+                "INSERT INTO runs (id, name, status, created_at, n_samples, scenario, "
+                "parameters, columns, rate_hz, pace) VALUES (?, 'old', ?, 'then', 2, '{}', "
+                "'{}', ?, 1000, 'fast')", (run_id, status, columns))
+            db.execute("INSERT INTO samples VALUES (?, 0, 2, ?)",
+                       (run_id, pattern(0, 2).astype("<f8").tobytes()))
+        db.execute("""INSERT INTO events VALUES (4, 0, 1, 0.001, 'trip', '{"limit": "travel"}')""")
+        db.execute("PRAGMA user_version = 1")
+        db.commit()
+    finally:
+        db.close()
+
+
+def test_a_version_1_database_is_migrated_with_every_row(tmp_path: Path) -> None:
+    _version_1_database(tmp_path / "data")
+    with Store(tmp_path / "data") as store:
+        assert store.recovered == 1  # run 5, left running
+        old = store.get_run(4)
+        assert old is not None and old["status"] == "estopped"  # readable as it was stored
+        assert old["events"] == [{"index": 1, "t": 0.001, "kind": "trip", "limit": "travel"}]
+        np.testing.assert_array_equal(store.read_samples(4), pattern(0, 2))
+        assert store.get_run(5)["status"] == "interrupted"  # type: ignore[index]
+        new = new_run(store)
+        assert new == 6  # ids are never reused, also across the migration
+        store.mark_running(new)
+        store.finish(new, "tripped")  # the new status is allowed now
+        assert store.get_run(new)["status"] == "tripped"  # type: ignore[index]
+        db = store._writer
+        assert db is not None
+        assert db.execute("PRAGMA user_version").fetchone()[0] == storeschema.SCHEMA_VERSION
+        assert db.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+        with pytest.raises(sqlite3.IntegrityError), store._write() as tx:  # still checked
+            tx.execute("UPDATE runs SET status = 'done' WHERE id = 4")
+
+
+def test_a_newer_database_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "data").mkdir()
+    db = sqlite3.connect(tmp_path / "data" / DATABASE)
+    db.execute(f"PRAGMA user_version = {storeschema.SCHEMA_VERSION + 1}")
+    db.close()
+    with pytest.raises(RuntimeError, match="newer than this quartercar's"):
+        Store(tmp_path / "data")
+
+
+def test_a_validated_scenario_is_stored_as_its_mapping(store: Store) -> None:
+    scenario = scenario_from_mapping(SCENARIO)
+    run_id = store.create_run("bump", scenario, PARAMETERS, COLUMNS, 1000.0, "fast")
+    run = store.get_run(run_id)
+    assert run is not None and run["scenario"] == json.loads(json.dumps(scenario.to_mapping()))
+    assert run["scenario"]["duration_s"] == 3.0
