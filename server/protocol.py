@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from server.runstatus import RunStatus
+
 PROTOCOL = "qcs1"
 """The value of "protocol" in hello and run_started."""
 MAGIC = b"QCS1"
@@ -55,10 +57,8 @@ CLIENT_MESSAGE_TYPES: tuple[str, ...] = ("ping",)
 """Every "type" of a text message a client may send."""
 EVENT_KINDS: tuple[str, ...] = ("gain_change", "stopped", "estop", "trip", "finished", "failed",
                                  "link")
-RUN_STATUSES: tuple[str, ...] = (
-    "queued", "running", "finished", "stopped", "estopped", "failed", "interrupted",
-)  # fmt: skip
-"""The run statuses of SPEC 7."""
+RUN_STATUSES: tuple[str, ...] = tuple(RunStatus)
+"""The run statuses (server.runstatus, docs/api.md §Run statuses)."""
 STATS_LOOP_KEYS: tuple[str, ...] = (
     "rate_hz", "ticks", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns",
 )  # fmt: skip

@@ -118,4 +118,4 @@ export const api = {
 /** The run statuses of docs/api.md; the first two hold the rig. */
 export const LIVE_STATUSES = new Set(["queued", "running"]);
 /** How a run's end event names its final status. */
-export const END_EVENTS = { finished: "finished", stopped: "stopped", failed: "failed", estop: "estopped", trip: "estopped" };
+export const END_EVENTS = { finished: "finished", stopped: "stopped", failed: "failed", estop: "estopped", trip: "tripped" };

@@ -18,7 +18,8 @@ from server.settings import Settings
 from server.store import STATUSES
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "api.md"
-SPEC_STATUSES = ("queued", "running", "finished", "stopped", "estopped", "failed", "interrupted")
+SPEC_STATUSES = ("queued", "running", "finished", "stopped", "estopped", "tripped", "failed",
+                 "interrupted")
 """The run statuses of SPEC 7, in its order."""
 HTTP_METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 ROUTE_HEADING = re.compile(rf"^### ({'|'.join(HTTP_METHODS)}) (/\S*)$", re.MULTILINE)

@@ -337,11 +337,11 @@ def test_run_started_needs_a_run() -> None:
 
 def test_run_info() -> None:
     assert RUN.to_json() == {"id": 7, "name": "bump-lqr-actuator", "status": "running"}
-    for status in ("queued", "running", "finished", "stopped", "estopped", "failed",
-                   "interrupted"):  # fmt: skip
+    for status in ("queued", "running", "finished", "stopped", "estopped", "tripped",
+                   "failed", "interrupted"):  # fmt: skip
         assert RunInfo(1, "x", status).status == status
     with pytest.raises(ProtocolError, match=re.escape("run.status must be one of")):
-        RunInfo(1, "x", "tripped")
+        RunInfo(1, "x", "done")
     with pytest.raises(ProtocolError, match=re.escape("run.id must be >= 0")):
         RunInfo(-1, "x", "running")
     with pytest.raises(ProtocolError, match=re.escape("run.id")):
