@@ -6,11 +6,11 @@ import io
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from rig_runs import wait_end, wait_status
 
 from server.app import create_app
 from server.settings import Settings
@@ -25,25 +25,6 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     data = tmp_path_factory.mktemp("data")
     with TestClient(create_app(Settings(data=data))) as c:
         yield c
-
-
-def wait_done(client: TestClient, run_id: int, timeout_s: float = 20.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("queued", "running"):
-            return dict(run)
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} did not end")
-
-
-def wait_running(client: TestClient, run_id: int, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if client.get(f"/api/runs/{run_id}").json()["status"] == "running":
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"run {run_id} did not start")
 
 
 def offline_csv(name: str) -> str:
@@ -67,7 +48,7 @@ def test_a_fast_run_finishes_and_its_csv_equals_quartercar_simulate(client: Test
     r = client.post("/api/runs", json={"preset": "bump-passive", "pace": "fast"})
     assert r.status_code == 201, r.text
     run_id = r.json()["id"]
-    run = wait_done(client, run_id)
+    run = wait_end(client, run_id)
     assert run["status"] == "finished"
     assert run["metrics"]["rms_acc_s"] > 0
     csv = client.get(f"/api/runs/{run_id}/csv")
@@ -82,7 +63,7 @@ def test_one_live_run_at_a_time_then_stop(client: TestClient) -> None:
     long = {"scenario": {"name": "long", "road": {"kind": "sine", "amplitude_m": 0.001,
                                                   "frequency_hz": 2.0}, "duration_s": 30.0}}
     first = client.post("/api/runs", json=long).json()["id"]
-    wait_running(client, first)
+    wait_status(client, first, {"running"})
     second = client.post("/api/runs", json={"preset": "bump-passive"})
     assert second.status_code == 409
     assert f"run {first}" in second.json()["detail"]
@@ -90,13 +71,13 @@ def test_one_live_run_at_a_time_then_stop(client: TestClient) -> None:
     assert mid.status_code == 200
     assert mid.text.startswith("t,zr,zs,zu")
     assert client.post(f"/api/runs/{first}/stop").json()["status"] == "stopped"
-    assert wait_done(client, first)["status"] == "stopped"
+    assert wait_end(client, first)["status"] == "stopped"
     assert client.post(f"/api/runs/{first}/stop").status_code == 409
 
 
 def test_live_gains_go_through_the_gate_and_are_events(client: TestClient) -> None:
     run_id = client.post("/api/runs", json={"preset": "force-sine-0.5hz"}).json()["id"]
-    wait_running(client, run_id)
+    wait_status(client, run_id, {"running"})
     ok = client.patch(f"/api/runs/{run_id}/gains",
                       json={"force_pid": {"kp": 0.6, "ki": 40.0, "kd": 0.0}})
     assert ok.status_code == 200, ok.text
@@ -106,7 +87,7 @@ def test_live_gains_go_through_the_gate_and_are_events(client: TestClient) -> No
     assert refused.status_code == 409
     assert "unstable" in refused.json()["detail"]
     client.post(f"/api/runs/{run_id}/stop")
-    run = wait_done(client, run_id)
+    run = wait_end(client, run_id)
     changes = [e for e in run["events"] if e["kind"] == "gain_change"]
     assert [e["index"] for e in changes] == [index]
     late = client.patch(f"/api/runs/{run_id}/gains",
@@ -117,9 +98,9 @@ def test_live_gains_go_through_the_gate_and_are_events(client: TestClient) -> No
 def test_estop_always_answers_and_ends_a_run_estopped(client: TestClient) -> None:
     assert client.post("/api/estop").status_code == 200  # nothing running
     run_id = client.post("/api/runs", json={"preset": "bump-lqr"}).json()["id"]
-    wait_running(client, run_id)
+    wait_status(client, run_id, {"running"})
     assert client.post("/api/estop").status_code == 200
-    run = wait_done(client, run_id)
+    run = wait_end(client, run_id)
     assert run["status"] == "estopped"
     assert any(e["kind"] == "estop" for e in run["events"])
 
@@ -198,7 +179,7 @@ def test_non_finite_and_oversized_input_is_refused_without_a_500(client: TestCli
                     headers={"content-type": "application/json"})
     assert r.status_code == 422
     run_id = client.post("/api/runs", json={"preset": "force-sine-0.5hz"}).json()["id"]
-    wait_running(client, run_id)
+    wait_status(client, run_id, {"running"})
     nan = client.patch(f"/api/runs/{run_id}/gains",
                        content=b'{"force_pid": {"kp": NaN, "ki": 40, "kd": 0}}',
                        headers={"content-type": "application/json"})
@@ -207,7 +188,7 @@ def test_non_finite_and_oversized_input_is_refused_without_a_500(client: TestCli
                          json={"lqr": {"weights": "ride-heavy", "K": [1, 2, 3, 4]}})
     assert mixed.status_code in (409, 422)
     client.post(f"/api/runs/{run_id}/stop")
-    wait_done(client, run_id)
+    wait_end(client, run_id)
     huge = b'{"scenario": {"name": "' + b"x" * (9 * 1024 * 1024) + b'"}}'
     r = client.post("/api/runs", content=huge, headers={"content-type": "application/json"})
     assert r.status_code == 413
@@ -219,7 +200,7 @@ def test_a_server_stopping_mid_run_leaves_it_interrupted(tmp_path: Path) -> None
                          "duration_s": 30.0}}
     with TestClient(create_app(Settings(data=tmp_path))) as c:
         run_id = c.post("/api/runs", json=long).json()["id"]
-        wait_running(c, run_id)
+        wait_status(c, run_id, {"running"})
         time.sleep(0.3)
     with TestClient(create_app(Settings(data=tmp_path))) as c:
         run = c.get(f"/api/runs/{run_id}").json()
@@ -227,3 +208,19 @@ def test_a_server_stopping_mid_run_leaves_it_interrupted(tmp_path: Path) -> None
         assert run["error"] == "the server stopped while the run was going"
         assert run["metrics"]["duration_s"] > 0.1  # closed by the stopping server itself
         assert len(c.get(f"/api/runs/{run_id}/csv").text.splitlines()) > 100
+
+
+def test_every_refusal_of_the_coordinator_has_its_http_status() -> None:
+    """HTTP only at the edge: server.app maps each of server.rigerrors to 409 or 503."""
+    from server import rigerrors
+    from server.app import rig_error_status
+
+    expected = {"RigBusy": 409, "RunNotLive": 409, "GateRefused": 409, "LoopRefused": 409,
+                "LoopDown": 503, "RigUnreachable": 503, "StorageRefused": 503}
+    kinds = {cls.__name__: cls for cls in vars(rigerrors).values()
+             if isinstance(cls, type) and issubclass(cls, rigerrors.RigError)
+             and cls is not rigerrors.RigError}
+    assert set(kinds) == set(expected)
+    for name, cls in kinds.items():
+        error = cls(3) if cls is rigerrors.RunNotLive else cls("why")
+        assert rig_error_status(error) == expected[name], name

@@ -6,7 +6,6 @@ ways (header and the page's percent-encoded cookie)."""
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from fastapi import HTTPException
 from fastapi.testclient import TestClient
 from hypothesis import given
 from hypothesis import strategies as st
+from rig_runs import wait_end
 
 from server.app import create_app
 from server.auth import token_ok, token_problem
@@ -35,16 +35,6 @@ BIG_INT = "1" + "0" * 400
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     with TestClient(create_app(Settings(data=tmp_path_factory.mktemp("data")))) as c:
         yield c
-
-
-def wait_done(client: TestClient, run_id: int, timeout_s: float = 30.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("queued", "running"):
-            return dict(run)
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} did not end")
 
 
 def post_raw(client: TestClient, path: str, body: bytes, method: str = "POST") -> Any:
@@ -66,7 +56,7 @@ def test_any_unicode_name_downloads_as_csv(client: TestClient, name: str) -> Non
     r = client.post("/api/runs", json={"scenario": {"name": name, **SHORT}, "pace": "fast"})
     assert r.status_code == 201, r.text
     run_id = r.json()["id"]
-    assert wait_done(client, run_id)["name"] == name
+    assert wait_end(client, run_id)["name"] == name
     csv = client.get(f"/api/runs/{run_id}/csv")
     assert csv.status_code == 200
     disposition = csv.headers["content-disposition"]

@@ -9,13 +9,14 @@ import io
 import json
 import os
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_agent import Agent
 from live_server import Server, serving
+from rig_runs import joining_mid_run, module_server, start, wait_end, wait_status
 from websockets.sync.client import ClientConnection
 
 from server import protocol
@@ -27,37 +28,30 @@ from sim.simulator import COLUMNS, simulate
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    with serving(tmp_path_factory.mktemp("live") / "data") as s:
-        yield s
-
-
-def wait_status(server: Server, run_id: int, wanted: set[str], timeout_s: float) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run = server.get(f"/api/runs/{run_id}").json()
-        if run["status"] in wanted:
-            return dict(run)
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} never reached {wanted}")
+server = module_server("live")
 
 
 def read_run(ws: ClientConnection, timeout_s: float) -> tuple[list[dict[str, Any]],
                                                              list[protocol.Frame], list[float]]:
-    """Messages and frames until the run's end event; frame arrival times."""
+    """Messages and frames until the run's end event; frame arrival times. Checks the order
+    docs/stream-protocol.md §Message order promises, and only that: run_started before the
+    run's first frame and first event (a stats message may come anywhere)."""
     texts: list[dict[str, Any]] = []
     frames: list[protocol.Frame] = []
     arrivals: list[float] = []
+    announced = False
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         message = ws.recv(timeout=deadline - time.monotonic())
         if isinstance(message, bytes):
             frames.append(protocol.decode_frame(message))
+            assert announced, "a frame came before its run_started"
             arrivals.append(time.monotonic())
             continue
         doc = json.loads(message)
         texts.append(doc)
+        announced = announced or doc["type"] == "run_started"
+        assert doc["type"] != "event" or announced, f"{doc} came before its run_started"
         if doc["type"] == "event" and doc["kind"] in ("finished", "stopped", "failed",
                                                        "estop", "trip"):
             return texts, frames, arrivals
@@ -75,10 +69,13 @@ def test_a_live_run_streams_every_sample_paced_and_its_csv_equals_simulate(
         run_id = server.post("/api/runs", json={"preset": "bump-passive"}).json()["id"]
         texts, frames, arrivals = read_run(ws, timeout_s=30)
         wall = time.monotonic() - started
-    # a stats message may come first (its ticker runs on its own); then run_started
+    # stats has its own ticker, unordered against the run's messages (docs/stream-protocol.md
+    # §Message order): only the run's own messages are in a promised order
     texts = [t for t in texts if t["type"] != "stats"]
     assert texts[0]["type"] == "run_started"
     assert texts[0]["run"]["id"] == run_id
+    assert texts[0]["channels"] == list(COLUMNS)
+    assert texts[-1]["type"] == "event" and texts[-1]["kind"] == "finished"
     sc = scenario_from_mapping(preset("bump-passive"))
     # lossless: contiguous indices from 0 to the last tick, every channel
     index = 0
@@ -162,3 +159,52 @@ def test_bad_input_over_http_is_4xx_never_500(server: Server, method: str, path:
     assert r.status_code in (404, 422), (r.status_code, r.text)
     assert server.get("/api/runs").json() == before
     assert os.path.isdir(server.data)
+
+
+def test_a_client_joining_a_simulated_run_is_told_its_channels(server: Server) -> None:
+    run_id = start(server, {"name": "joined", "duration_s": 20.0,
+                            "road": {"kind": "sine", "amplitude_m": 0.001,
+                                     "frequency_hz": 1.0}})
+    try:
+        wait_status(server, run_id, {"running"}, timeout_s=20)
+        hello, frame = joining_mid_run(server, run_id)
+    finally:
+        server.post(f"/api/runs/{run_id}/stop")
+    assert hello["run"] == {"id": run_id, "name": "joined", "status": "running"}
+    assert hello["channels"] == list(COLUMNS)
+    assert len(hello["channels"]) == len(hello["units"]) == frame.n_channels
+    assert wait_end(server, run_id)["status"] == "stopped"
+
+
+def test_a_client_joining_a_network_rig_run_is_told_the_rigs_channels(
+        tmp_path: Path) -> None:
+    """A network rig's frames carry RIG_COLUMNS (28), not the simulator's 22: a client that
+    joins during the run must be told those, or it cannot read the frames."""
+    from sim.rigloop import RIG_COLUMNS, RIG_UNITS
+
+    agent = Agent()
+    agent.start()
+    try:
+        with serving(tmp_path / "data", rig=agent.url, rig_key=agent.key_file) as rig:
+            idle = json.loads(_first_message(rig))
+            assert idle["run"] is None and idle["channels"] == list(RIG_COLUMNS)
+            scenario = preset("bump-lqr-actuator")
+            scenario["duration_s"] = 20.0
+            run_id = start(rig, scenario)
+            try:
+                wait_status(rig, run_id, {"running"}, timeout_s=30)
+                hello, frame = joining_mid_run(rig, run_id)
+            finally:
+                rig.post(f"/api/runs/{run_id}/stop")
+            assert hello["run"]["id"] == run_id
+            assert hello["channels"] == list(RIG_COLUMNS)
+            assert hello["units"] == [RIG_UNITS[c] for c in RIG_COLUMNS]
+            assert len(hello["channels"]) == frame.n_channels == len(RIG_COLUMNS)
+            assert wait_end(rig, run_id)["status"] == "stopped"
+    finally:
+        agent.stop()
+
+
+def _first_message(server: Server) -> str:
+    with server.stream() as ws:
+        return str(ws.recv(timeout=10))

@@ -6,16 +6,14 @@ out with a valid RFC 6266 header."""
 
 from __future__ import annotations
 
-import time
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 from urllib.parse import unquote
 
 import httpx2 as httpx
 import numpy as np
 import pytest
 from live_server import Server, serving
+from rig_runs import module_server, wait_status
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
@@ -33,21 +31,7 @@ CROSS_SITE_FORM = {"origin": "http://evil.example", "sec-fetch-site": "cross-sit
                    "content-type": "application/x-www-form-urlencoded"}
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    with serving(tmp_path_factory.mktemp("origin") / "data") as s:
-        yield s
-
-
-def wait_status(server: Server, run_id: int, wanted: set[str], timeout_s: float = 30.0
-                ) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run = server.get(f"/api/runs/{run_id}").json()
-        if run["status"] in wanted:
-            return dict(run)
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} never reached {wanted}")
+server = module_server("origin")
 
 
 def test_a_foreign_host_is_refused_by_the_real_server(server: Server) -> None:

@@ -1,7 +1,11 @@
-"""server/rig.py through the API (TestClient): the cap on a run's samples and /api/health."""
+"""server/rig.py: a run driven through the coordinator object alone (no HTTP), and through the
+API (TestClient): the cap on a run's samples, /api/health, the storage trip."""
 
 from __future__ import annotations
 
+import asyncio
+import json
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -10,8 +14,68 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
+from server.rig import Rig
+from server.rigerrors import RigBusy, RunNotLive
+from server.runstatus import Pace, RunStatus
 from server.settings import Settings
+from sim.errors import ParameterError
+from sim.params import RigConfig
 from sim.presets import preset
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[Rig]:
+    """A Rig as the app's lifespan makes it, with its real loop process, on an event loop
+    of its own thread (where the pump hands the stream its frames)."""
+    loop = asyncio.new_event_loop()
+    thread = threading.Thread(target=loop.run_forever, daemon=True)
+    thread.start()
+    coordinator = Rig(Settings(data=tmp_path / "data", loop_spare=False), RigConfig(), loop)
+    try:
+        yield coordinator
+    finally:
+        coordinator.close()
+        loop.call_soon_threadsafe(loop.stop)
+        thread.join(timeout=10)
+        loop.close()
+
+
+def ended(rig: Rig, run_id: int, timeout_s: float = 60.0) -> dict[str, object]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = rig.get_run(run_id)
+        assert run is not None
+        if RunStatus(run["status"]).final:
+            return run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end within {timeout_s} s")
+
+
+def test_a_run_start_to_end_through_the_coordinator_alone(rig: Rig) -> None:
+    """No HTTP anywhere: the coordinator's own answers and refusals, its real loop."""
+    with pytest.raises(ParameterError, match="give exactly one of scenario or preset"):
+        rig.scenario_of(None, None)
+    held = rig.scenario_of({"name": "held", "duration_s": 60.0}, None)
+    first = rig.start_run(held, Pace.REALTIME)
+    assert first["status"] == RunStatus.QUEUED
+    run_id = int(first["id"])
+    live = rig.live
+    assert live is not None and (live.run_id, live.name, len(live.channels)) == (
+        run_id, "held", 22)
+    with pytest.raises(RigBusy, match=f"run {run_id} holds the rig; stop it first"):
+        rig.start_run(rig.scenario_of(None, "bump-passive"), Pace.FAST)
+    with pytest.raises(RunNotLive, match=f"run {run_id + 1} is not running"):
+        rig.stop_run(run_id + 1)
+    assert rig.stop_run(run_id) == {"id": run_id, "status": RunStatus.STOPPED}
+    assert ended(rig, run_id)["status"] == "stopped"
+    assert rig.live is None
+    tiny = rig.scenario_of({"name": "tiny", "duration_s": 0.2, "road": {
+        "kind": "sine", "amplitude_m": 0.001, "frequency_hz": 5.0}}, None)
+    second = rig.start_run(tiny, Pace.FAST)
+    run = ended(rig, int(second["id"]))
+    assert (run["status"], run["n_samples"], run["pace"]) == ("finished", 201, "fast")
+    assert run["scenario"] == json.loads(json.dumps(tiny.to_mapping()))  # stored as validated
+    assert [e["kind"] for e in run["events"]] == ["finished"]  # type: ignore[union-attr]
 
 
 @pytest.fixture(scope="module")
