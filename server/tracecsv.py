@@ -1,6 +1,6 @@
-"""The one CSV format of a trace (SPEC 5.1): `quartercar simulate --out` and the server's
-GET /api/runs/{id}/csv both write it through this module, so the two are byte-identical for
-the same run.
+"""The one CSV format of a trace (docs/physics.md §17): `quartercar simulate --out` and the
+server's GET /api/runs/{id}/csv both write it through this module, so the two are
+byte-identical for the same run.
 
     t,zr,zs,…,acc_u_meas        header: sim.simulator.COLUMNS, comma-separated
     0.0,0.0,-1.2e-05,…          one line per control tick, "\\n" line ends

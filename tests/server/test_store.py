@@ -1,4 +1,4 @@
-"""server/store.py: runs, events and samples in SQLite (SPEC 11)."""
+"""server/store.py: runs, events and samples in SQLite (docs/storage.md)."""
 
 from __future__ import annotations
 

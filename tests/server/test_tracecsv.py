@@ -1,4 +1,4 @@
-"""server/tracecsv.py: the one CSV format of a trace (SPEC 5.1)."""
+"""server/tracecsv.py: the one CSV format of a trace (docs/physics.md §17)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def awkward_trace(n: int, seed: int = 1) -> np.ndarray:
 
 
 def by_definition(data: np.ndarray) -> str:
-    """SPEC 5.1 as written: the header, then each value as repr of its Python float."""
+    """docs/physics.md §17 as written: the header, then each value as repr of its Python float."""
     lines = [",".join(COLUMNS)] + [",".join(repr(float(v)) for v in row) for row in data]
     return "\n".join(lines) + "\n"
 
