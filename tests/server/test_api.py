@@ -34,6 +34,21 @@ def offline_csv(name: str) -> str:
     return out.getvalue()
 
 
+def test_a_limit_trip_ends_the_run_tripped_apart_from_the_estop(client: TestClient) -> None:
+    """The default 37.5 mm travel limit stops a runaway gain before it diverges: the run is
+    "tripped" with its trip event (no end event of its own), not "estopped"."""
+    runaway = {"name": "runaway", "controller": {"kind": "lqr", "K": [5000, 0, 0, 0]}}
+    r = client.post("/api/runs", json={"scenario": runaway, "pace": "fast"})
+    assert r.status_code == 201, r.text
+    run = wait_end(client, r.json()["id"])
+    assert (run["status"], run["error"]) == ("tripped", None)
+    assert [e["kind"] for e in run["events"]] == ["trip"]
+    assert run["events"][0]["limit"] == "suspension_travel_limit_m"
+    assert run["metrics"] is not None  # over every recorded row, as for an e-stop
+    listed = next(x for x in client.get("/api/runs").json() if x["id"] == run["id"])
+    assert listed["status"] == "tripped"
+
+
 def test_health_presets_params(client: TestClient) -> None:
     assert client.get("/api/health").json()["status"] == "ok"
     names = [p["name"] for p in client.get("/api/presets").json()]
