@@ -1,10 +1,9 @@
 """A run's life on the web side, in one place: the state machine and the decision of how a
 run ended (docs/design/run-lifecycle.md).
 
-    (reserve) --queued--> QUEUED --started--> RUNNING --ended--> FINISHED | STOPPED |
-                             \\                                   ESTOPPED | TRIPPED |
-                              \\--refused / ended--> STOPPED | ESTOPPED | FAILED | INTERRUPTED
-                                                                FAILED | INTERRUPTED
+    reserve ─ queued ─▶ QUEUED ─ started ─▶ RUNNING ─ ended ─▶ FINISHED | STOPPED | ESTOPPED
+                           │                                   | TRIPPED | FAILED | INTERRUPTED
+                           └─ refused / ended ─▶ STOPPED | ESTOPPED | FAILED | INTERRUPTED
 
 `Lifecycle` holds the one run that holds the rig (at most one), and decides its final
 status from what the loop reported (RunStarted, RunEnded with its status, error and trip,
