@@ -57,9 +57,9 @@ CLIENT_MESSAGE_TYPES: tuple[str, ...] = ("ping",)
 EVENT_KINDS: tuple[str, ...] = ("gain_change", "stopped", "estop", "trip", "finished", "failed",
                                  "link")
 RUN_STATUSES: tuple[str, ...] = (
-    "queued", "running", "finished", "stopped", "estopped", "failed", "interrupted",
+    "queued", "running", "finished", "stopped", "estopped", "tripped", "failed", "interrupted",
 )  # fmt: skip
-"""The run statuses of docs/api.md."""
+"""The run statuses of docs/api.md §Run statuses (the server's RunStatus, in its order)."""
 STATS_LOOP_KEYS: tuple[str, ...] = (
     "rate_hz", "ticks", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns",
 )  # fmt: skip
