@@ -45,7 +45,8 @@ BUMP = {"kind": "bump", "height_m": 0.02, "length_m": 0.30, "speed_mps": 20.0, "
 
 
 def rig_rhs(road_velocity: Callable[[float], float]) -> Callable[[float, Any], list[float]]:
-    """SPEC 1.3 written plainly with math on scalars: the reference's right-hand side."""
+    """The rig equations of docs/physics.md §3 written plainly with math on scalars: the
+    reference's right-hand side."""
     ms, mu = M.sprung_mass_kg, M.unsprung_mass_kg
     ks, kt = M.suspension_stiffness_N_per_m, M.tire_stiffness_N_per_m
 
@@ -63,7 +64,8 @@ def rig_rhs(road_velocity: Callable[[float], float]) -> Callable[[float, Any], l
 
 def rig_rhs_forced(road_velocity: Callable[[float], float]
                    ) -> Callable[[float, Any, float], list[float]]:
-    """The same right-hand side with an actuator force Fa [N] (SPEC 1.3, sign of eq 3.5)."""
+    """The same right-hand side with an actuator force Fa [N] (docs/physics.md §3, sign of
+    eq 3.5)."""
     ms, mu = M.sprung_mass_kg, M.unsprung_mass_kg
     passive = rig_rhs(road_velocity)
 

@@ -1,4 +1,5 @@
-"""Benchmark of the live stream (issue 3): N reading clients and one stuck client on a real server.
+"""Benchmark of the live stream (docs/stream-protocol.md): N reading clients and one stuck
+client on a real server.
 
     .venv/bin/python bench/stream_benchmark.py [--clients 50] [--duration 10] [--repeats 1]
 

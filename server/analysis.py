@@ -1,4 +1,5 @@
-"""The analysis documents of the command line and the HTTP API (SPEC 6, 7): modes, LQR, Bode.
+"""The analysis documents of the command line and the HTTP API: modes, LQR, Bode
+(docs/cli.md, docs/api.md §Analysis).
 
 `quartercar modes|lqr|bode` print them; GET /api/modes, /api/lqr, /api/bode return them,
 computed and JSON-encoded in a worker process (server.analysispool) by the `*_json` jobs
@@ -23,7 +24,8 @@ from sim.params import RigConfig
 def modes_document(rig: RigConfig) -> dict[str, Any]:
     """{natural_frequencies_rad_s, natural_frequencies_hz, mode_shapes, coordinates}.
 
-    mode_shapes[i] is the mass-normalised shape [zs, zu] of mode i (column i of P, SPEC 1.4).
+    mode_shapes[i] is the mass-normalised shape [zs, zu] of mode i (column i of P,
+    docs/physics.md §5).
     """
     result = modes(rig.mechanics)
     return {
@@ -35,7 +37,7 @@ def modes_document(rig: RigConfig) -> dict[str, Any]:
 
 
 def lqr_document(rig: RigConfig, weights: LqrWeights) -> dict[str, Any]:
-    """{K, state, closed_loop_poles as [re, im], weights}; Fa = −K·x (SPEC 1.5)."""
+    """{K, state, closed_loop_poles as [re, im], weights}; Fa = −K·x (docs/physics.md §6)."""
     design = design_lqr(design_model(rig.mechanics), weights)
     return {
         "K": design.K.tolist(),

@@ -1,5 +1,6 @@
-"""The operator token (SPEC 10): with a token set, every route but /api/health and /api/estop
-needs it, as "Authorization: Bearer TOKEN" or the cookie the page sets after asking once.
+"""The operator token (docs/safety.md §Web origins, hosts and tokens): with a token set,
+every route but /api/health and /api/estop needs it, as "Authorization: Bearer TOKEN" or the
+cookie the page sets after asking once.
 
 A token may hold any printable characters, ASCII or not (``+ / = % ; "`` and spaces
 included). Both ways carry its UTF-8 bytes:

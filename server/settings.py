@@ -6,7 +6,8 @@
     QUARTERCAR_ALLOWED_HOSTS=rig.lab,10.0.0.5  QUARTERCAR_ALLOWED_ORIGINS=https://rig.lab
 
 The server binds 127.0.0.1 by default and refuses any other address unless an operator token
-is set (SPEC 10): a rig on a network must not take commands from anyone who can reach it.
+is set (docs/safety.md §Web origins, hosts and tokens): a rig on a network must not take
+commands from anyone who can reach it.
 Lists (allowed_hosts, allowed_origins) come from the environment comma-separated.
 """
 

@@ -1,4 +1,4 @@
-// The scenario editor: a form over one scenario object of the SPEC 4 / physics.md section 15
+// The scenario editor: a form over one scenario object of the docs/physics.md §15
 // shape (road, controller, actuator, plant, duration, rate). It knows the keys, units and
 // a starting value for each kind, and nothing else: every check is the server's, whose 422
 // entries (loc, msg) are shown next to the field they name.

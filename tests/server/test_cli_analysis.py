@@ -1,4 +1,4 @@
-"""`quartercar modes`, `lqr`, `bode` (SPEC 6) and the CLI's error boundary."""
+"""`quartercar modes`, `lqr`, `bode` (docs/cli.md) and the CLI's error boundary."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`quartercar simulate`, `presets`, `sweep` (SPEC 6) and their errors."""
+"""`quartercar simulate`, `presets`, `sweep` (docs/cli.md) and their errors."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from sim.presets import preset
 from sim.scenario import scenario_from_mapping
 from sim.simulator import COLUMNS, simulate
 
-SPEC_COLUMNS = [  # SPEC 5.1, in its order
+FIRST_COLUMNS = [  # the trace's first 18 columns, in their order (docs/physics.md §17)
     "t", "zr", "zs", "zu", "vs", "vu", "zsusp", "zt", "acc_s", "acc_u", "f_cmd", "f_act",
     "f_meas", "v_coil", "i_coil", "duty", "zsusp_ref", "f_tire",
 ]  # fmt: skip
@@ -63,7 +63,7 @@ def test_simulate_a_preset_gives_the_simulators_numbers(
     lines = out_file.read_text().splitlines()
     assert len(lines) == scenario.ticks + 1 == 3002
     assert lines[0] == ",".join(COLUMNS)
-    assert lines[0].split(",")[: len(SPEC_COLUMNS)] == SPEC_COLUMNS
+    assert lines[0].split(",")[: len(FIRST_COLUMNS)] == FIRST_COLUMNS
     assert lines[1].split(",")[COLUMNS.index("zsusp_ref")] == "nan"  # unused reference
     _, data = read_trace(out_file)
     assert data.shape == trace.data.shape
