@@ -4,13 +4,19 @@ Needs the Python package `playwright` (its driver ships in the wheel; no browser
 and a system Chromium (Debian's `chromium`; another path through QUARTERCAR_CHROMIUM).
 Without either the browser tests are skipped with the reason, except in CI (the environment
 variable CI set), where that is a failure.
+
+Every test page comes from `open_page`: a page in a browser context of its own, 1280×800,
+that records the page's uncaught errors and console errors (`Tab.errors`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -19,6 +25,10 @@ from live_server import Server, serving
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
+VIEWPORT = {"width": 1280, "height": 800}
+PAGE_TIMEOUT_S = 20.0
+"""Playwright's default wait for the pages' selectors and functions."""
+UNCAUGHT = "page error: "
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync"]
@@ -93,3 +103,48 @@ def launch_browser(browser: Any) -> Iterator[Any]:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+@dataclass
+class Tab:
+    """A page in a browser context of its own, and what went wrong in it, in order: uncaught
+    exceptions ("page error: …") and the console's error messages."""
+
+    page: Any
+    errors: list[str] = field(default_factory=list)
+
+    @property
+    def uncaught(self) -> list[str]:
+        """The page's uncaught exceptions only."""
+        return [e for e in self.errors if e.startswith(UNCAUGHT)]
+
+    def errors_since(self, mark: int, allow: re.Pattern[str] | None = None) -> list[str]:
+        """The errors after the first ``mark``, but those ``allow`` matches."""
+        return [e for e in self.errors[mark:] if allow is None or not allow.search(e)]
+
+
+OpenPage = Callable[..., Tab]
+
+
+@pytest.fixture(scope="module")
+def open_page(browser: Any) -> Iterator[OpenPage]:
+    """``open_page(on=None)``: a new Tab in ``on`` (a browser; default `browser`), in a
+    context of its own; every context it opened is closed after the module."""
+    from playwright.sync_api import Error as PlaywrightError
+
+    contexts: list[Any] = []
+
+    def open_(on: Any = None) -> Tab:
+        context = (browser if on is None else on).new_context(viewport=VIEWPORT)
+        contexts.append(context)
+        page = context.new_page()
+        page.set_default_timeout(PAGE_TIMEOUT_S * 1000)
+        tab = Tab(page)
+        page.on("console", lambda m: tab.errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: tab.errors.append(f"{UNCAUGHT}{e}"))
+        return tab
+
+    yield open_
+    for context in contexts:
+        with contextlib.suppress(PlaywrightError):  # closed already, with its browser
+            context.close()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import csv
 import io
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,8 @@ from server.frontend import UPLOT_MISSING, mount_frontend
 from sim.simulator import COLUMNS
 
 pytestmark = pytest.mark.browser
+OpenPage = Callable[..., Any]
+"""conftest's open_page: a new page of its own context (a Tab: .page, .errors, .uncaught)."""
 
 STATUS = "[data-testid=run-status]"
 LIVE = "[data-testid=live-plot]"
@@ -103,18 +105,10 @@ class Dash:
 
 
 @pytest.fixture(scope="module")
-def dash(browser: Any, server: Server, artifacts: Path) -> Iterator[Dash]:
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    page = context.new_page()
-    page.set_default_timeout(15000)
-    d = Dash(page, server, artifacts)
-    page.on("console", lambda m: d.errors.append(m.text) if m.type == "error" else None)
-    page.on("pageerror", lambda e: d.errors.append(f"page error: {e}"))
-    page.goto(server.url + "/")
-    try:
-        yield d
-    finally:
-        context.close()
+def dash(open_page: OpenPage, server: Server, artifacts: Path) -> Iterator[Dash]:
+    tab = open_page()
+    tab.page.goto(server.url + "/")
+    yield Dash(tab.page, server, artifacts, tab.errors)
 
 
 def test_the_page_loads_connected_without_console_errors(dash: Dash) -> None:
@@ -140,15 +134,15 @@ def test_the_bump_preset_draws_live_and_finishes(dash: Dash) -> None:
     run_id = dash.start("bump-lqr-actuator")
     page.wait_for_function(f"() => Number(document.querySelector('{LIVE}').dataset.samples) > 800")
     first = int(page.get_attribute(LIVE, "data-samples") or 0)
-    page.wait_for_timeout(400)
-    assert int(page.get_attribute(LIVE, "data-samples") or 0) > first  # the window fills
+    page.wait_for_function(  # the window fills
+        f"(n) => Number(document.querySelector('{LIVE}').dataset.samples) > n", arg=first)
     dash.shot("02-bump-running")
     acc_canvas = f"{LIVE} [data-panel=acc] canvas"
     assert page.evaluate(SATURATED_PIXELS_JS, acc_canvas) > 200
     dash.wait_status("finished")
     assert f"run {run_id}" in dash.status_text()
-    page.wait_for_timeout(300)
-    assert int(page.get_attribute(LIVE, "data-samples") or 0) == 3001
+    page.wait_for_function(  # every sample of the 3 s run at 1 kHz, the last one included
+        f"() => Number(document.querySelector('{LIVE}').dataset.samples) === 3001")
     dash.shot("03-bump-finished")
     assert dash.errors_since(mark) == []
 
@@ -355,7 +349,8 @@ def test_the_page_survives_a_server_restart(dash: Dash) -> None:
     assert dash.errors_since(mark, allow=OFFLINE) == []
 
 
-def test_without_uplot_the_page_says_so(tmp_path: Path, dash: Dash) -> None:
+def test_without_uplot_the_page_says_so(tmp_path: Path, dash: Dash, open_page: OpenPage
+                                       ) -> None:
     """The server side: a frontend without node_modules still serves the page and a stub
     module; the page side: with that stub the page loads and names the fix."""
     (tmp_path / "index.html").write_text("<!doctype html><title>t</title>")
@@ -369,9 +364,8 @@ def test_without_uplot_the_page_says_so(tmp_path: Path, dash: Dash) -> None:
     assert "export default null" in stub.text
     assert client.get("/vendor/uplot/uPlot.min.css").status_code == 200
 
-    page = dash.page.context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
+    tab = open_page()
+    page = tab.page
     page.route("**/vendor/uplot/uPlot.esm.js",
                lambda route: route.fulfill(status=200, body=stub.text,
                                            content_type="text/javascript"))
@@ -382,20 +376,19 @@ def test_without_uplot_the_page_says_so(tmp_path: Path, dash: Dash) -> None:
         assert UPLOT_MISSING in str(page.text_content(LIVE))
         page.wait_for_selector("[data-testid=connection][data-state=connected]")
         page.screenshot(path=str(dash.shots / "dashboard-12-no-uplot.png"))
-        assert errors == []
+        assert tab.uncaught == []
     finally:
-        page.close()
+        page.context.close()
 
 
 def test_with_an_operator_token_the_page_asks_for_it_once(
-        browser: Any, server_class: type[Server], tmp_path: Path, artifacts: Path) -> None:
+        open_page: OpenPage, server_class: type[Server], tmp_path: Path, artifacts: Path
+) -> None:
     token = "lab-token-0123456789"
     guarded = server_class(tmp_path / "data", token=token)
     guarded.start()
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
+    tab = open_page()
+    page, context = tab.page, tab.page.context
     try:
         page.goto(guarded.url + "/")
         page.wait_for_selector("#token-dialog[open]")
@@ -408,7 +401,7 @@ def test_with_an_operator_token_the_page_asks_for_it_once(
         assert not page.is_visible("#token-dialog")
         cookies = {c["name"]: c["value"] for c in context.cookies()}
         assert cookies.get("quartercar_token") == token
-        assert errors == []
+        assert tab.uncaught == []
     finally:
         context.close()
         guarded.stop()

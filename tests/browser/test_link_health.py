@@ -6,7 +6,7 @@ after a lossy link ended one. Screenshots (1280×800) go to test-artifacts/."""
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,17 +28,14 @@ def bump(duration_s: float) -> dict[str, Any]:
 
 
 @pytest.fixture
-def page(browser: Any) -> Iterator[Any]:
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    p = context.new_page()
-    p.set_default_timeout(20000)
-    errors: list[str] = []
-    p.on("pageerror", lambda e: errors.append(str(e)))
+def page(open_page: Callable[..., Any]) -> Iterator[Any]:
+    """A page of conftest's open_page; the test fails on an uncaught error in it."""
+    tab = open_page()
     try:
-        yield p
-        assert errors == []
+        yield tab.page
+        assert tab.uncaught == []
     finally:
-        context.close()
+        tab.page.context.close()
 
 
 def rig_server(tmp_path: Path, *options: str) -> tuple[Agent, Iterator[Server]]:

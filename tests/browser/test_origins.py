@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,8 @@ from live_server import Server, free_port
 
 pytestmark = pytest.mark.browser
 
+OpenPage = Callable[..., Any]
+"""conftest's open_page: a new page of its own context (a Tab: .page, .errors, .uncaught)."""
 STATUS = "[data-testid=run-status]"
 LIVE = "[data-testid=live-plot]"
 TOKEN = 'tök+/=%;"\\ ,é🚗 x-0123'
@@ -103,14 +105,12 @@ def wait_status(page: Any, word: str, timeout_s: float = 20.0) -> None:
 
 
 def test_a_token_of_awkward_characters_works_from_the_page(
-        browser: Any, server_class: type[Server], tmp_path: Path, artifacts: Path) -> None:
+        open_page: OpenPage, server_class: type[Server], tmp_path: Path, artifacts: Path
+) -> None:
     guarded = server_class(tmp_path / "data", token=TOKEN)
     guarded.start()
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    page = context.new_page()
-    page.set_default_timeout(20000)
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
+    tab = open_page()
+    page, context = tab.page, tab.page.context
     try:
         page.goto(guarded.url + "/")
         page.wait_for_selector("#token-dialog[open]")
@@ -134,7 +134,7 @@ def test_a_token_of_awkward_characters_works_from_the_page(
         assert [(r["name"], r["status"]) for r in runs] == [("bump-passive", "stopped")]
         page.screenshot(path=str(artifacts / "dashboard-14-awkward-token.png"))
         assert not page.is_visible("#token-dialog")
-        assert errors == []
+        assert tab.uncaught == []
     finally:
         context.close()
         guarded.stop()
@@ -142,11 +142,9 @@ def test_a_token_of_awkward_characters_works_from_the_page(
 
 @pytest.mark.parametrize("foreign_host", ["localhost", "127.0.0.1"])  # cross-, same-site
 def test_a_foreign_page_can_neither_stop_start_estop_nor_listen(
-        browser: Any, server: Server, foreign_port: int, foreign_host: str) -> None:
+        open_page: OpenPage, server: Server, foreign_port: int, foreign_host: str) -> None:
     run_id = int(server.post("/api/runs", json=LONG).json()["id"])
-    context = browser.new_context()
-    page = context.new_page()
-    page.set_default_timeout(20000)
+    page = open_page().page
     try:
         wait_running(server, run_id)
         page.goto(f"http://{foreign_host}:{foreign_port}/")
@@ -160,15 +158,15 @@ def test_a_foreign_page_can_neither_stop_start_estop_nor_listen(
         assert run["status"] == "running", run
         assert server.get("/api/runs?limit=1").json()[0]["id"] == run_id  # none started
     finally:
-        context.close()
+        page.context.close()
         server.post(f"/api/runs/{run_id}/stop")
         wait_ended(server, run_id)
 
 
-def test_dns_rebinding_gets_421(launch_browser: Any, server: Server) -> None:
+def test_dns_rebinding_gets_421(launch_browser: Any, open_page: OpenPage, server: Server
+                                ) -> None:
     rebinding = launch_browser("--host-resolver-rules=MAP evil.example 127.0.0.1")
-    context = rebinding.new_context()
-    page = context.new_page()
+    page = open_page(rebinding).page
     before = server.get("/api/runs").json()
     try:
         url = f"http://evil.example:{server.port}"
@@ -180,4 +178,4 @@ def test_dns_rebinding_gets_421(launch_browser: Any, server: Server) -> None:
         assert status == 421
         assert server.get("/api/runs").json() == before
     finally:
-        context.close()
+        page.context.close()
