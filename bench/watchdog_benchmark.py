@@ -44,9 +44,9 @@ from link_benchmark import start_agent
 from rig_benchmark import CHILDREN, BenchError, start_server, stop
 from stream_benchmark import api
 
-from wire import rigkey
 from server.loopprocess import PARENT_CHECK_S
 from sim.params import RigConfig
+from wire import rigkey
 
 SILENCE = re.compile(r"no sample from the rig for ([0-9.]+) ms")
 LIVE = ("queued", "running")

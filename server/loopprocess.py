@@ -60,7 +60,6 @@ from server.loopmessages import (
 )
 from server.netrun import LinkRefusedError, NetworkRun
 from server.pipes import MAX_BACKLOG_BYTES, Outbox
-from wire.realtime import set_realtime_priority
 from server.riglink import RigLink, RigLinkError, parse_rig_url
 from server.runrecord import RunRecord
 from server.runstatus import Pace, RunStatus
@@ -71,6 +70,7 @@ from sim.pid import PidGains
 from sim.rigloop import MeasuredLoop, check_rig_scenario
 from sim.scenario import Scenario, scenario_from_mapping
 from sim.simulator import Simulator, metrics_of
+from wire.realtime import set_realtime_priority
 
 SPIN_S = 3e-4
 """Realtime: sleep until this long before a deadline, then spin [s]."""

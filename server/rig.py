@@ -23,6 +23,7 @@ from fastapi import Request
 from server.channels import Channels, for_rig
 from server.hub import StreamHub
 from server.lifecycle import Ending, Lifecycle, LiveRun
+from server.looperrors import RigRefused, RigUnavailable, WorkerBusy, WorkerError
 from server.pump import Pump
 from server.recorder import Recorder, StorageFailure, StorageUnavailableError
 from server.rigerrors import (
@@ -37,7 +38,6 @@ from server.runstatus import LIVE_STATUSES, Pace, RunStatus
 from server.settings import Settings
 from server.store import Store
 from server.supervisor import Supervisor
-from server.looperrors import RigRefused, RigUnavailable, WorkerBusy, WorkerError
 from server.worker import LoopWorker
 from sim.errors import ParameterError
 from sim.params import RigConfig

@@ -237,4 +237,4 @@ def test_link_delay_is_kept_for_the_live_run_only() -> None:
 def test_the_stream_codec_lists_the_run_statuses_in_their_order() -> None:
     from wire import qcs1  # the codec is shared with the agent, so it keeps its own tuple
 
-    assert qcs1.RUN_STATUSES == tuple(RunStatus)
+    assert tuple(RunStatus) == qcs1.RUN_STATUSES
