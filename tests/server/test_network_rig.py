@@ -253,7 +253,9 @@ def test_a_rig_test_needs_the_voice_coil_and_an_answering_agent(
 
 
 def test_live_gains_tune_the_network_rig(server: Server, agent: Agent) -> None:
-    run_id = start(server, bump(5.0))
+    # long enough for every request on a loaded machine (each gates the gains: seconds
+    # there); the test stops it
+    run_id = start(server, bump(60.0))
     wait_samples(server, run_id, 300)
     ok = server.patch(f"/api/runs/{run_id}/gains",
                       {"force_pid": {"kp": 0.5, "ki": 40.0, "kd": 0.0}})
@@ -334,7 +336,7 @@ def test_live_gains_are_gated_with_the_measured_delay(server: Server, agent: Age
     """Round trip ~2.3 ms: 3 periods of delay (the preset gains are stable up to 6). A force
     kp of 0.7 V/N is stable one period late but not two: refused with the measured delay;
     softer gains raise the delay margin the loop reports."""
-    run_id = start(server, bump(5.0))
+    run_id = start(server, bump(60.0))  # the test stops it
     wait_samples(server, run_id, 300)
     link = server.get("/api/stats").json()["loop"]["link"]
     assert link["delay_ticks"] >= 3 and link["delay_margin_ticks"] == 6, link
