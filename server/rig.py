@@ -159,8 +159,7 @@ class Rig:
         self.lifecycle.queued(run_id, scenario, self.channels, pace)
         self._live_gains = {}
         try:
-            # the loop takes the Scenario once the loop split lands
-            self.worker.start_run(run_id, scenario.to_mapping(), pace)
+            self.worker.start_run(run_id, scenario, pace)
         except WorkerError as exc:
             refusal: Exception
             if isinstance(exc, WorkerBusy):
