@@ -16,14 +16,14 @@ PYTHONPATH set to another checkout to measure that one.
 from __future__ import annotations
 
 import argparse
-import inspect
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from server.worker import LoopWorker, RunEnded
+from server.loopmessages import RunEnded
+from server.worker import LoopWorker
 from sim.params import RigConfig
 from sim.presets import preset
 from sim.scenario import scenario_from_mapping
@@ -49,14 +49,8 @@ def main() -> int:
     with LoopWorker(RigConfig()) as worker:
         pid = worker.pid
         assert pid is not None
-        scenario: object = scenario_from_mapping(mapping)
-        # the handle before the typed interface took the scenario as a mapping
-        if "Mapping" in str(inspect.signature(worker.start_run).parameters["scenario"]
-                            .annotation) and "Scenario" not in str(
-                inspect.signature(worker.start_run).parameters["scenario"].annotation):
-            scenario = mapping
         rss_start = rss_mb(pid)
-        worker.start_run(1, scenario, "realtime")  # type: ignore[arg-type]
+        worker.start_run(1, scenario_from_mapping(mapping), "realtime")
         t0 = time.monotonic()
         first: float | None = None
         ended: RunEnded | None = None

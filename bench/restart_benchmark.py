@@ -31,9 +31,11 @@ from server.supervisor import RestartBackoff, Supervisor
 from server.worker import LoopWorker
 from sim.params import RigConfig
 from sim.presets import preset
+from sim.scenario import scenario_from_mapping
 
-LONG = dict(preset("bump-passive"), duration_s=30.0)
-SHORT = dict(preset("bump-passive"), duration_s=0.5, road={"kind": "bump", "start_s": 0.1})
+LONG = scenario_from_mapping(dict(preset("bump-passive"), duration_s=30.0))
+SHORT = scenario_from_mapping(dict(preset("bump-passive"), duration_s=0.5,
+                                   road={"kind": "bump", "start_s": 0.1}))
 
 
 def until_end(worker: LoopWorker, run_id: int, timeout_s: float = 120.0) -> RunEnded:

@@ -66,7 +66,7 @@ from sim.controller import controller_from_mapping
 from sim.errors import ParameterError
 from sim.params import RigConfig
 from sim.pid import PidGains
-from sim.scenario import Scenario, scenario_from_mapping
+from sim.scenario import Scenario
 
 GAIN_LOOPS = ("force_pid", "position_pid", "lqr", "skyhook")
 REPLY_GRACE_S = 0.2
@@ -278,15 +278,12 @@ class LoopWorker:
         run_id = int(self._running.value)
         return run_id if run_id >= 0 and self.alive else None
 
-    def start_run(self, run_id: int, scenario: Scenario | Mapping[str, Any],
-                  pace: Pace | str, timeout_s: float = 10.0) -> None:
-        """Start run run_id of the validated `scenario` at `pace`; ParameterError for a pace
-        that is none (or a scenario this rig cannot run), WorkerBusy if a run is going. An
-        e-stop pressed from now on stops it. A mapping is validated here first
-        (sim.scenario.scenario_from_mapping), never in the loop process."""
+    def start_run(self, run_id: int, scenario: Scenario, pace: Pace | str,
+                  timeout_s: float = 10.0) -> None:
+        """Start run run_id of the validated `scenario` (sim.scenario.scenario_from_mapping's)
+        at `pace`; ParameterError for a pace that is none (or a scenario this rig cannot run),
+        WorkerBusy if a run is going. An e-stop pressed from now on stops it."""
         validate.choice("pace", str(pace), tuple(p.value for p in Pace))
-        if not isinstance(scenario, Scenario):
-            scenario = scenario_from_mapping(scenario)
         seq = self._estop[SEQ]
         with self._request_lock:
             request_id, deadline = self._next_request(timeout_s)

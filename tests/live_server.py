@@ -51,7 +51,7 @@ class Server:
 
     def __init__(self, data: Path, port: int | None = None, token: str | None = None,
                  rig: str | None = None, rig_key: Path | None = None,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, rig_file: Path | None = None) -> None:
         if rig is not None and rig_key is None:
             raise ValueError("a network rig needs rig_key, the agent's key file (tests never "
                              "use the rig key of the home folder)")
@@ -59,6 +59,7 @@ class Server:
         self.token = token
         self.rig = rig
         self.rig_key = rig_key
+        self.rig_file = rig_file  # `serve --rig-file`: the rig's parameters, [link] included
         self.env = env or {}  # QUARTERCAR_… settings for this server
         self.port = port if port is not None else free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -67,6 +68,7 @@ class Server:
     def start(self, timeout_s: float = 90.0) -> None:
         token = ["--token", self.token] if self.token else []
         rig = ["--rig", self.rig, "--rig-key", str(self.rig_key)] if self.rig else []
+        rig += ["--rig-file", str(self.rig_file)] if self.rig_file else []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port),
              "--data", str(self.data), *token, *rig],

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from live_server import Server, serving
 
-from server import protocol
 from server.runstatus import LIVE_STATUSES
+from wire import qcs1 as protocol
 
 
 class Api(Protocol):

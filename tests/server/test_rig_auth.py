@@ -34,6 +34,16 @@ from wire.qcr2 import Command, HelloRequest, Sample, encode
 
 pytestmark = pytest.mark.slow
 
+TOLERANT_LINK = """[link]
+server_watchdog_ms = 500
+agent_watchdog_ms = 100
+max_rtt_ms = 200
+window_s = 1
+max_loss_fraction = 0.5
+"""
+"""These tests are of authentication, not of the link's timing: a link quality limit that a
+loaded machine's scheduling breaks (a 50 ms median round trip through the test's relay) would
+end a run for a reason they do not test (the link limits have their own tests)."""
 STILL = {"name": "still", "duration_s": 3.0, "actuator": {"kind": "voice_coil"},
          "road": {"kind": "sine", "amplitude_m": 0.0, "frequency_hz": 1.0}}
 """A flat road, the passive controller: duty 0 all the time, the true coil current 0 A."""
@@ -103,8 +113,10 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     agent = Agent()
     agent.start()
     relay = Relay(agent.port)
-    server = Server(tmp_path_factory.mktemp("auth") / "data", rig=relay.url,
-                    rig_key=agent.key_file)
+    folder = tmp_path_factory.mktemp("auth")
+    (folder / "rig.toml").write_text(TOLERANT_LINK)
+    server = Server(folder / "data", rig=relay.url, rig_key=agent.key_file,
+                    rig_file=folder / "rig.toml")
     try:
         server.start()
         yield Rig(agent, relay, server)
@@ -318,6 +330,8 @@ def test_a_replayed_recording_is_refused_after_the_session_and_during_a_new_one(
     agent, server, relay = rig.agent, rig.server, rig.relay
     bump = preset("bump-lqr-actuator")
     bump["duration_s"] = 1.0
+    # a soft force loop: stable far beyond the delay a loaded machine's round trip makes
+    bump["actuator"]["force_pid"] = {"kp": 0.1, "ki": 5.0, "kd": 0.0}
     relay.recorded.clear()
     mark = len(lines(agent))
     first = wait_end(server, start(server, bump))

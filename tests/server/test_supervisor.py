@@ -15,6 +15,7 @@ from server.supervisor import RestartBackoff, Supervisor
 from server.worker import LoopWorker
 from sim.params import RigConfig
 from sim.presets import preset
+from sim.scenario import scenario_from_mapping
 
 
 def test_the_first_death_restarts_at_once_then_the_delay_doubles_to_its_cap() -> None:
@@ -92,7 +93,8 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
                 assert spare_pid is not None
                 # it warms up on idle CPU time only
                 assert os.sched_getscheduler(spare_pid) == os.SCHED_IDLE
-            worker.start_run(1, dict(preset("bump-passive"), duration_s=30.0), "realtime")
+            long_run = scenario_from_mapping(dict(preset("bump-passive"), duration_s=30.0))
+            worker.start_run(1, long_run, "realtime")
             messages: list[Message] = []
             while not any(isinstance(m, RunStarted) for m in messages):
                 messages += worker.poll(timeout_s=0.05)
@@ -118,7 +120,8 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
             else:
                 assert not worker.has_spare
             # the new process inherits no stale press: the next run finishes
-            worker.start_run(2, dict(preset("bump-passive"), duration_s=1.0), "fast")
+            short_run = scenario_from_mapping(dict(preset("bump-passive"), duration_s=1.0))
+            worker.start_run(2, short_run, "fast")
             end = [m for m in _until_end(worker, 2, 30.0) if isinstance(m, RunEnded)][-1]
             assert (end.status, end.error) == ("finished", None)
         finally:

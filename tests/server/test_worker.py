@@ -256,13 +256,9 @@ def test_lqr_gains_act_from_their_index_and_late_requests_change_nothing(
     assert np.allclose(change["gains"]["K"], Simulator(heavy, RigConfig()).gain)
 
 
-def test_bad_pace_is_refused_and_a_mapping_is_validated_in_the_web_process(
-        worker: LoopWorker) -> None:
+def test_a_bad_pace_is_refused_in_the_web_process(worker: LoopWorker) -> None:
     with pytest.raises(ParameterError, match="pace"):
         worker.start_run(new_id(), scenario_from_mapping(preset("bump-lqr")), "slow")
-    with pytest.raises(ParameterError) as info:
-        worker.start_run(new_id(), {"duration_s": -1.0}, Pace.FAST)
-    assert info.value.field == "duration_s"
     assert worker.running_run_id is None
 
 
