@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import pytest
 from live_server import Server, serving
+from rig_runs import wait_status
 
 from server.tracecsv import write_trace_csv
 from sim.presets import preset
@@ -39,17 +40,6 @@ pytestmark = pytest.mark.slow
 DUTY, V_COIL = COLUMNS.index("duty"), COLUMNS.index("v_coil")
 HEADROOM_BYTES = 1_500_000
 """Space left on the tmpfs when the long run starts: it fills within seconds at 1 kHz."""
-
-
-def wait_status(server: Server, run_id: int, wanted: set[str], timeout_s: float
-                ) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run: dict[str, Any] = server.get(f"/api/runs/{run_id}").json()
-        if run["status"] in wanted:
-            return run
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} never reached {wanted}")
 
 
 def wait_health(server: Server, status: str, timeout_s: float) -> dict[str, Any]:

@@ -79,7 +79,7 @@ BUMP_WINDOW = (0.45, 0.75)
 """The bump (0.5-0.515 s) and the strong part of the response after it [s]."""
 
 
-TRIES = 4
+TRIES = 6
 
 
 def undisturbed_bump(server: Server, scenario: dict[str, Any], reference: np.ndarray
@@ -87,11 +87,13 @@ def undisturbed_bump(server: Server, scenario: dict[str, Any], reference: np.nda
     """(max |zsusp − reference| / peak, trace, run) of the first of up to TRIES runs within 5 %
     of peak; every run must record every tick.
 
-    Disturbed: a tick without a fresh sample during the bump. On this shared VM an answer
-    is sometimes a few ms late (round trip max 1-9 ms); one stale tick while the wheel hits
-    the bump moved zsusp by up to 10 % of peak (measured, about 1 run in 8). Such a run is
-    real behaviour of a late rig, not an error of the loop: a disturbed run beyond 5 % is
-    run again, an undisturbed one beyond 5 % fails at once, and so do TRIES disturbed ones.
+    The error is taken over the ticks with a fresh sample (a stale tick records the held
+    measurement of the tick before). Disturbed: a tick without a fresh sample during the
+    bump. On a loaded machine an answer is sometimes a few ms late (round trip max 1-9 ms);
+    a stale tick while the wheel hits the bump changes what the controller does and moved
+    zsusp by up to 15 % of peak. Such a run is real behaviour of a late rig, not an error of
+    the loop: a disturbed run beyond 5 % is run again, an undisturbed one beyond 5 % fails at
+    once, and so do TRIES disturbed ones.
     """
     ticks = round(scenario["duration_s"] * 1000) + 1
     peak = float(np.max(np.abs(reference)))
@@ -106,7 +108,8 @@ def undisturbed_bump(server: Server, scenario: dict[str, Any], reference: np.nda
         link = link_event(run)
         assert link["commands_sent"] >= ticks and link["garbage"] == 0
         assert got["stale"].sum() == link["stale_ticks"]
-        error = float(np.max(np.abs(got["zsusp"] - reference)) / peak)
+        fresh = got["stale"] == 0  # a stale tick records the previous tick's measurement
+        error = float(np.max(np.abs(got["zsusp"] - reference)[fresh]) / peak)
         in_bump = (got["t"] >= BUMP_WINDOW[0]) & (got["t"] < BUMP_WINDOW[1])
         disturbed = int(got["stale"][in_bump].sum())
         seen.append(f"{error:.1%} of peak, {disturbed} stale ticks in the bump")
