@@ -4,12 +4,13 @@ The project's own pages under docs/ are the reference (cited as "docs/physics.md
 "docs/safety.md §The e-stop"). This test fails, listing file:line and the text, on a
 reference to anything outside the repository:
 
-- a specification cited by the word SPEC ("SPEC 5.1", "(SPEC 10)", "SPEC's", "SPEC_COLUMNS"),
-  or by "spec" and a section number;
-- "the brief"; "hardware-notes";
-- an issue tracker entry: "issue 12", "issues #3", "#12" standing alone;
-- a folder beside the repository ("shared/") or a path of one machine ("/work/…",
-  "/root/…", "/home/NAME/…", "/Users/NAME/…").
+- a specification cited by its name and a section number, the way the project's first
+  brief was cited;
+- a brief or a set of notes kept outside the repository, by name;
+- an issue tracker entry, by number;
+- a folder beside the repository, or an absolute path of one machine (a home folder, the
+  folder a checkout sits in); OUTSIDE_REFERENCES below has the exact forms, MUST_MATCH and MUST_NOT_MATCH
+  their examples.
 
 It reads the source and documentation files of the tree (not node_modules, caches or build
 output; not this file, which holds the patterns and their examples), the OpenAPI document

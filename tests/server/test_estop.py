@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 from starlette.middleware.base import BaseHTTPMiddleware
+from waiting import wait_until
 
 from server.app import create_app
 from server.estop import EstopFastPath
@@ -37,21 +38,18 @@ def auth() -> dict[str, str]:
 
 def start_running(client: TestClient) -> int:
     run_id = int(client.post("/api/runs", json=LONG, headers=auth()).json()["id"])
-    deadline = time.monotonic() + 20
-    while client.get(f"/api/runs/{run_id}", headers=auth()).json()["status"] != "running":
-        assert time.monotonic() < deadline, "the run did not start"
-        time.sleep(0.02)
+    wait_until(lambda: status(client, run_id) == "running", "the run starts", 20)
     return run_id
 
 
+def status(client: TestClient, run_id: int) -> str:
+    return str(client.get(f"/api/runs/{run_id}", headers=auth()).json()["status"])
+
+
 def ended(client: TestClient, run_id: int) -> dict[str, Any]:
-    deadline = time.monotonic() + 20
-    while True:
-        run: dict[str, Any] = client.get(f"/api/runs/{run_id}", headers=auth()).json()
-        if run["status"] not in ("queued", "running"):
-            return run
-        assert time.monotonic() < deadline, "the run did not end"
-        time.sleep(0.02)
+    wait_until(lambda: status(client, run_id) not in ("queued", "running"), "the run ends", 20)
+    run: dict[str, Any] = client.get(f"/api/runs/{run_id}", headers=auth()).json()
+    return run
 
 
 def test_with_nothing_running_the_answer_is_idle(client: TestClient) -> None:
@@ -100,17 +98,11 @@ def test_the_origin_guard_runs_first_and_a_refused_press_presses_nothing(
     app = create_app(Settings(data=tmp_path / "data"))  # the guard is outside the fast path
     with TestClient(app) as c:
         run_id = int(c.post("/api/runs", json=LONG).json()["id"])
-        deadline = time.monotonic() + 20
-        while c.get(f"/api/runs/{run_id}").json()["status"] != "running":
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
+        wait_until(lambda: status(c, run_id) == "running", "the run starts", 20)
         assert c.post("/api/estop", headers={"Origin": "http://evil.example"}).status_code == 403
         time.sleep(0.5)  # a press would have ended the run within a tick
         assert c.get(f"/api/runs/{run_id}").json()["status"] == "running"
         assert c.post("/api/estop", headers={"Origin": "http://testserver"}).json()[
             "status"] == "estopped"
-        deadline = time.monotonic() + 20
-        while c.get(f"/api/runs/{run_id}").json()["status"] == "running":
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
+        wait_until(lambda: status(c, run_id) != "running", "the run ends", 20)
         assert c.get(f"/api/runs/{run_id}").json()["status"] == "estopped"

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from server import storeschema, tracecsv
 from server.cli import main
@@ -447,9 +448,8 @@ def test_a_killed_writer_loses_nothing_it_committed(tmp_path: Path) -> None:
     child = context.Process(target=_append_until_killed, args=(str(tmp_path), committed, chunk))
     child.start()
     try:
-        deadline = time.monotonic() + 30.0
-        while committed.value < wanted and child.is_alive() and time.monotonic() < deadline:
-            time.sleep(0.001)
+        wait_until(lambda: committed.value >= wanted or not child.is_alive(),
+                   "the child appends", 30.0, poll_s=0.001)
         assert committed.value >= wanted, "the child did not get going"
     finally:
         if child.pid is not None:

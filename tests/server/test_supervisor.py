@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 
 import pytest
+from waiting import wait_until
 
 from server.loopmessages import Message, RunEnded, RunStarted
 from server.supervisor import RestartBackoff, Supervisor
@@ -68,10 +68,12 @@ def test_bad_backoff_arguments_are_refused(args: tuple[float, float, float]) -> 
 
 def _until_end(worker: LoopWorker, run_id: int, timeout_s: float) -> list[Message]:
     messages: list[Message] = []
-    deadline = time.monotonic() + timeout_s
-    while not any(isinstance(m, RunEnded) and m.run_id == run_id for m in messages):
-        assert time.monotonic() < deadline, f"run {run_id} did not end"
-        messages += worker.poll(timeout_s=0.05)
+
+    def ended() -> bool:
+        messages.extend(worker.poll(timeout_s=0.05))
+        return any(isinstance(m, RunEnded) and m.run_id == run_id for m in messages)
+
+    wait_until(ended, f"run {run_id} ends", timeout_s, poll_s=0.0)
     return messages
 
 
@@ -85,10 +87,7 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
             first_pid = worker.pid
             assert first_pid is not None
             if spare:
-                deadline = time.monotonic() + 10.0
-                while not worker.has_spare:
-                    assert time.monotonic() < deadline, "no spare was launched"
-                    time.sleep(0.05)
+                wait_until(lambda: worker.has_spare, "a spare is launched", 10.0)
                 spare_pid = worker.spare_pid
                 assert spare_pid is not None
                 # it warms up on idle CPU time only
@@ -104,18 +103,15 @@ def test_a_killed_loop_process_fails_its_run_and_is_replaced(spare: bool) -> Non
             assert ended[0].status == "failed"
             assert ended[0].error == ("the loop process died during the run (killed by "
                                       "signal SIGKILL)")
-            deadline = time.monotonic() + 120.0
-            while supervisor.problem is not None or not worker.alive:
-                assert time.monotonic() < deadline, supervisor.problem
-                time.sleep(0.05)
+            wait_until(lambda: supervisor.problem is None and worker.alive,
+                       "the loop process is replaced", 120.0)
             assert worker.pid not in (None, first_pid)
             assert supervisor.restarts == 1
             if spare:
                 assert worker.pid == spare_pid  # the old spare took over, normal policy
                 assert os.sched_getscheduler(spare_pid) == os.SCHED_OTHER
-                while not worker.has_spare:  # and a new spare is launched right after
-                    assert time.monotonic() < deadline, "no new spare after the restart"
-                    time.sleep(0.05)
+                # and a new spare is launched right after
+                wait_until(lambda: worker.has_spare, "a new spare after the restart", 120.0)
                 assert worker.spare_pid != spare_pid
             else:
                 assert not worker.has_spare
