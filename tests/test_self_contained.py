@@ -9,8 +9,9 @@ reference to anything outside the repository:
 - a brief or a set of notes kept outside the repository, by name;
 - an issue tracker entry, by number;
 - a folder beside the repository, or an absolute path of one machine (a home folder, the
-  folder a checkout sits in); OUTSIDE_REFERENCES below has the exact forms, MUST_MATCH and MUST_NOT_MATCH
-  their examples.
+  folder a checkout sits in).
+
+OUTSIDE_REFERENCES below has the exact forms; MUST_MATCH and MUST_NOT_MATCH, their examples.
 
 It reads the source and documentation files of the tree (not node_modules, caches or build
 output; not this file, which holds the patterns and their examples), the OpenAPI document
