@@ -120,7 +120,9 @@ def list_runs(rig: RigDep, limit: Annotated[int, Query(ge=1, le=10000)] = 200
     return rig.list_runs(limit=limit)
 
 
-def _run_or_404(rig: Rig, run_id: int) -> dict[str, Any]:
+def run_or_404(rig: Rig, run_id: int) -> dict[str, Any]:
+    """The stored run (its record, as GET /api/runs/{id}), or 404 naming it; every route
+    under /api/runs/{run_id} starts with it."""
     if not 1 <= run_id <= MAX_RUN_ID:
         raise HTTPException(404, f"run {run_id} not found")
     run = rig.get_run(run_id)
@@ -131,13 +133,13 @@ def _run_or_404(rig: Rig, run_id: int) -> dict[str, Any]:
 
 @router.get("/runs/{run_id}", summary="one run: scenario, parameters, metrics, events")
 def get_run(run_id: int, rig: RigDep) -> dict[str, Any]:
-    return _run_or_404(rig, run_id)
+    return run_or_404(rig, run_id)
 
 
 @router.get("/runs/{run_id}/csv", summary="the trace as CSV, docs/physics.md §17 (also mid-run)",
             response_class=StreamingResponse)
 def run_csv(run_id: int, rig: RigDep) -> StreamingResponse:
-    run = _run_or_404(rig, run_id)
+    run = run_or_404(rig, run_id)
     lines: Iterator[str] = rig.store.iter_csv(run_id)
     disposition = attachment(f"run-{run_id}-{run['name']}.csv")
     return StreamingResponse(lines, media_type="text/csv",
@@ -146,14 +148,14 @@ def run_csv(run_id: int, rig: RigDep) -> StreamingResponse:
 
 @router.post("/runs/{run_id}/stop", summary="end the running test; status stopped")
 def stop_run(run_id: int, rig: RigDep) -> dict[str, Any]:
-    _run_or_404(rig, run_id)
+    run_or_404(rig, run_id)
     return rig.stop_run(run_id)
 
 
 @router.patch("/runs/{run_id}/gains",
               summary="live gains, checked by the safety gate, applied from the next tick")
 def patch_gains(run_id: int, body: GainsRequest, rig: RigDep) -> dict[str, Any]:
-    _run_or_404(rig, run_id)
+    run_or_404(rig, run_id)
     given = body.model_dump(exclude_none=True)
     if len(given) != 1:
         raise ParameterError("gains", "give exactly one of force_pid, position_pid, lqr, "
