@@ -15,13 +15,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import errno
 import json
 import os
+import socket
 import stat
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from typing import IO, Any, NoReturn
+from typing import IO, TYPE_CHECKING, Any, NoReturn
 
 from server.analysis import bode_table, lqr_document, modes_document
 from sim import validate
@@ -30,6 +32,9 @@ from sim.errors import DivergenceError, ParameterError
 from sim.linear import FloatArray
 from sim.lqr import DEFAULT_WEIGHTS, WEIGHT_SETS, LqrWeights
 from sim.userinput import load_rig_file, number_or_text
+
+if TYPE_CHECKING:
+    import uvicorn
 
 PROG = "quartercar"
 MAX_WORKERS = 256
@@ -376,21 +381,63 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         except rigkey.RigKeyError as exc:
             raise ParameterError("rig_key_file", str(exc)) from exc
     _check_data_folder(settings.data)
+    sock = _bind(settings.host, settings.port)
     import uvicorn
 
     from server.app import create_app
 
     app = create_app(settings)
-
-    print(f"quartercar: serving the API on http://{settings.host}:{settings.port}"
-          f" (data in {settings.data})", file=sys.stderr, flush=True)
+    port = sock.getsockname()[1]  # the port given, or the one the kernel chose for 0
+    shown = f"[{settings.host}]" if ":" in settings.host else settings.host
+    line = f"quartercar: serving the API on http://{shown}:{port} (data in {settings.data})"
     # no per-message deflate: compressing every 2 kB frame once per client cost ~15 % of a
     # core for 50 clients and saved 30 % of the bytes (bench/stream_benchmark.py)
     # the WebSocket protocol: uvicorn's, parsing a flooding client a slice at a time
-    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning",
-                ws_max_size=65536, ws_per_message_deflate=False,
-                ws="server.wsprotocol:FairWebSocketProtocol")
+    config = uvicorn.Config(app, workers=1, log_level="warning", ws_max_size=65536,
+                            ws_per_message_deflate=False,
+                            ws="server.wsprotocol:FairWebSocketProtocol")
+    server = _announcing_server(config, line)
+    # uvicorn shuts down cleanly on SIGINT or SIGTERM, then raises that signal again: SIGTERM
+    # ends the process by it (143), SIGINT arrives here as KeyboardInterrupt: exit 0
+    with sock, contextlib.suppress(KeyboardInterrupt):
+        server.run(sockets=[sock])
     return 0
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    """The listening address, bound here as uvicorn binds it (SO_REUSEADDR, IPv6 for an
+    address with a colon) so that a port in use is one line and exit code 2, not uvicorn's
+    error after the app has started. uvicorn listens on it and serves."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        where = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+        if exc.errno == errno.EADDRINUSE:
+            raise ParameterError("port", f"{where} is in use by another program: choose "
+                                 "another --port") from exc
+        if exc.errno == errno.EACCES:
+            raise ParameterError("port", f"{where} needs privileges this user lacks (ports "
+                                 "below 1024): choose another --port") from exc
+        raise ParameterError("host", f"cannot bind {where}: {exc.strerror or exc}") from exc
+    return sock
+
+
+def _announcing_server(config: uvicorn.Config, line: str) -> uvicorn.Server:
+    """A uvicorn Server that prints `line` on stderr once it answers: after the app's
+    lifespan startup (the loop process and the store are up) and after it listens."""
+    import uvicorn
+
+    class AnnouncingServer(uvicorn.Server):
+        async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+            await super().startup(sockets)
+            if self.started:
+                print(line, file=sys.stderr, flush=True)
+
+    return AnnouncingServer(config)
 
 
 def _check_data_folder(folder: Any) -> None:
