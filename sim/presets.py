@@ -5,6 +5,12 @@ Roads (thesis ch. 4 and 6): a 30 cm long, 2 cm high bump at 72 km/h; a 2 mm 15 H
 force loop (the "realistic" model of ch. 6). Actuator tests (ch. 5): open-loop 14 V sines at
 0.1 and 5 Hz; position control (step, 10 mm sines at 0.16, 1 and 5 Hz); force control (20 N
 0.5 Hz sine, without and with the load-cell filter; the bump's ideal LQR force).
+
+Besides the thesis's tests, four of 30 s (`tune-…`), long enough to tune a loop by hand on the
+dashboard: each description names the gains to tune and, from TUNING_LIMITS, how far each
+may go before the safety gate (sim/gate.py) finds the loop unstable, the other gains as the
+preset has them. The limits were found by bisection on the gate's verdict and rounded down;
+tests/sim/test_presets.py checks them against the gate.
 """
 
 from __future__ import annotations
@@ -79,6 +85,61 @@ def _actuator_tests() -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
+TUNE_S = 30.0
+"""Duration of the tuning presets: time to type a few gains and watch each act."""
+SINE_2HZ = {"kind": "sine", "amplitude_m": 0.005, "frequency_hz": 2.0, "start_s": 0.0}
+"""5 mm at 2 Hz: the body resonance (1.96 Hz, `quartercar modes`), so a controller shows."""
+TUNING_LIMITS: dict[str, tuple[tuple[str, str, float], ...]] = {
+    "tune-force-sine-0.5hz": (("force_pid.kp", "V/N", 1.64), ("force_pid.ki", "V/(N·s)", 185.0),
+                              ("force_pid.kd", "V·s/N", 0.0069)),
+    "tune-position-sine-1hz": (("position_pid.kp", "V/m", 27500.0),
+                               ("position_pid.ki", "V/(m·s)", 12600.0),
+                               ("position_pid.kd", "V·s/m", 694.0)),
+    "tune-sine-2hz-lqr-actuator": (("force_pid.kp", "V/N", 1.70),
+                                   ("force_pid.ki", "V/(N·s)", 181.0),
+                                   ("force_pid.kd", "V·s/N", 0.0068)),
+    "tune-sine-2hz-skyhook-actuator": (("skyhook.c_sky_Nspm", "N·s/m", 16800.0),
+                                       ("force_pid.kp", "V/N", 1.84),
+                                       ("force_pid.ki", "V/(N·s)", 171.0),
+                                       ("force_pid.kd", "V·s/N", 0.0068)),
+}
+"""Per tuning preset: (gain, unit, limit): the gate finds the loop stable for that gain in
+[0, limit) with the others at the preset's values, on the default rig (position ki: from
+0.002 up, below which the integrator's pole is within the gate's margin of the unit circle)."""
+
+
+def _limits(name: str) -> str:
+    return ", ".join(f"{gain.split('.')[1].removesuffix('_Nspm')} < {limit:g} {unit}"
+                     for gain, unit, limit in TUNING_LIMITS[name])
+
+
+def _tuning_tests() -> list[tuple[str, dict[str, Any]]]:
+    force = {"kind": "sine", "amplitude_N": 20.0, "frequency_hz": 0.5, "start_s": 0.0}
+    ref = {"kind": "sine", "amplitude_m": 0.01, "frequency_hz": 1.0, "start_s": 0.0}
+    skyhook = {"kind": "skyhook", "c_sky_Nspm": 300.0}
+    tests = [
+        ("tune-force-sine-0.5hz", "force control, 20 N 0.5 Hz sine, load cell low-passed at "
+         "50 Hz: tune the force loop (kp 0.4, ki 40, kd 0) and watch Fa follow its reference",
+         _scenario("tune-force-sine-0.5hz", FLAT, {"kind": "force_pid", "reference": force},
+                   COIL, TUNE_S)),
+        ("tune-position-sine-1hz", "position control, 10 mm 1 Hz sine reference: tune the "
+         "position loop (kp 600, ki 3000, kd 20) and watch zsusp follow zsusp_ref",
+         _scenario("tune-position-sine-1hz", FLAT, {"kind": "position_pid",
+                   "gains": POSITION_GAINS, "reference": ref}, {"kind": "voice_coil"}, TUNE_S)),
+        ("tune-sine-2hz-lqr-actuator", "5 mm 2 Hz sine road (the body resonance), LQR "
+         "(ride-moderate) through the voice coil: tune its force loop (kp 0.4, ki 40, kd 0) or "
+         "pick another LQR weight set, and watch the body acceleration and Fa",
+         _scenario("tune-sine-2hz-lqr-actuator", SINE_2HZ, LQR, COIL, TUNE_S)),
+        ("tune-sine-2hz-skyhook-actuator", "5 mm 2 Hz sine road (the body resonance), skyhook "
+         "through the voice coil: tune c_sky (300 N·s/m; 1500 cuts the rms body acceleration "
+         "to about a quarter of passive) or the force loop, and watch the body acceleration",
+         _scenario("tune-sine-2hz-skyhook-actuator", SINE_2HZ, skyhook, COIL, TUNE_S)),
+    ]
+    return [(f"{TUNE_S:g} s for tuning by hand: {words}; stable by the safety gate, one gain "
+             f"changed at a time, for {_limits(name)}", scenario)
+            for name, words, scenario in tests]
+
+
 @cache
 def _bump_lqr_force() -> dict[str, Any]:
     """The force the ideal LQR demands on the bump, as a samples waveform (0.4-1.5 s)."""
@@ -100,6 +161,7 @@ def _catalogue() -> tuple[tuple[str, str, dict[str, Any]], ...]:
                          "reference": _bump_lqr_force()}, COIL, 2.0)
     rows.append(("force-track-bump-lqr",
                  "force control: the coil tracks the ideal LQR force of the bump test", tracking))
+    rows += [(s["name"], words, s) for words, s in _tuning_tests()]
     return tuple(rows)
 
 
