@@ -5,8 +5,10 @@
 // the stream's stats messages (and GET /api/stats once at load). Samples this page missed
 // (a gap in the frame indices) are counted by the stream and shown beside them. The page
 // computes nothing: every figure and limit is the server's (docs/api.md, loop.link).
+// In the bar the figures wrap onto a second line where the bar is narrow (the last ones are
+// cut beyond that); the title has all of them and the details.
 
-import { fmt } from "./dom.js";
+import { el, fmt } from "./dom.js";
 
 /** Milliseconds for the bar: three decimals at most. */
 function ms(v) {
@@ -64,7 +66,10 @@ export class Health {
     }
     parts.push(`dropped frames ${dropped}`);
     if (this.lost > 0) parts.push(`missed here ${this.lost} samples`);
-    this.node.textContent = parts.join(" · ");
+    // one span per figure: the bar wraps between figures (two lines at most, the most
+    // important first), never inside one; the whole text and the details are in the title
+    const spans = parts.flatMap((text, i) => [i > 0 ? " · " : "", el("span", { class: "part", text })]);
+    this.node.replaceChildren(...spans.filter((x) => x !== ""));
     const tripped = Boolean(link?.trip);
     const warn = (loop?.overruns ?? 0) > 0 || dropped > 0 || this.lost > 0
       || (link ? link.stale_ticks > 0 || link.garbage > 0 || link.unauthenticated > 0
@@ -87,6 +92,6 @@ export class Health {
       ] : []),
       ...clients.map((c) => `stream client ${c.id}: ${c.frames_sent} frames sent, ${c.frames_dropped} dropped`),
     ] : [];
-    this.node.title = ["control loop and stream health (GET /api/stats)", ...detail].join("\n");
+    this.node.title = ["control loop and stream health (GET /api/stats)", parts.join(" · "), ...detail].join("\n");
   }
 }

@@ -7,12 +7,14 @@
 //   editor.js    the scenario form       tuning.js   live gains
 //   runs.js      history, CSV, overlay   analysis.js Bode, modes, LQR
 //   health.js    loop statistics         session.js  the run being followed
+//   reach.js     is the server there (up / down: banner, controls, status "unknown")
 
 import { api, END_EVENTS, requestToken, setTokenPrompt, storeToken } from "./api.js";
 import { Analysis } from "./analysis.js";
 import { Controls } from "./controls.js";
 import { Health } from "./health.js";
 import { LiveView } from "./live.js";
+import { clock, Reach } from "./reach.js";
 import { RunList } from "./runs.js";
 import { Session } from "./session.js";
 import { Stream } from "./stream.js";
@@ -48,6 +50,30 @@ function toast(text, bad = false) {
     t.hidden = true;
   }, bad ? 10000 : 4000);
 }
+
+// ---- the side panel: shown or hidden by the top bar's button, remembered for this site
+const SIDE_KEY = "quartercar.side";
+function showSide(open, remember = true) {
+  document.body.dataset.side = open ? "open" : "collapsed";
+  const button = $("side-toggle");
+  button.setAttribute("aria-expanded", String(open));
+  button.title = open ? "Hide the side panel (Test, Live tuning)" : "Show the side panel (Test, Live tuning)";
+  if (remember) {
+    try {
+      localStorage.setItem(SIDE_KEY, open ? "open" : "collapsed");
+    } catch {
+      // storage refused (private mode): the choice lasts for this page only
+    }
+  }
+}
+function rememberedSide() {
+  try {
+    return localStorage.getItem(SIDE_KEY);
+  } catch {
+    return null;
+  }
+}
+showSide(rememberedSide() !== "collapsed", false);
 
 const uPlot = await loadUplot();
 const messages = new Set();
@@ -117,6 +143,11 @@ tabs.forEach(([t], i) => {
   });
 });
 
+$("side-toggle").addEventListener("click", () => {
+  showSide(document.body.dataset.side !== "open");
+  if (!$("view-analysis").hidden) analysis.show(); // redraw the Bode plot at the new width
+});
+
 $("window").addEventListener("change", (e) => live.setWindow(Number(e.target.value)));
 $("hold").addEventListener("change", (e) => live.setHold(e.target.checked));
 
@@ -136,14 +167,32 @@ setTokenPrompt(() => new Promise((resolve) => {
   $("token-input").focus();
 }));
 
-// ---- the run being followed
+// ---- server reachability: while the server does not answer, say so, and disable what needs it
+const reach = new Reach({ onAnswer: () => stream.hurry() });
+function showReach() {
+  const down = reach.down;
+  document.body.dataset.server = down ? "down" : "up";
+  const b = $("server-banner");
+  b.textContent = down ? `Server unreachable since ${clock(reach.since)} — the rig's state is unknown; the e-stop button still tries` : "";
+  b.hidden = !down;
+  $("needs-server").disabled = down; // every control of the side panel, their own state kept
+  for (const node of document.querySelectorAll("main [data-needs-server]")) node.inert = down;
+  renderStatus(session.run);
+}
+reach.onChange(showReach);
+
+// ---- the run being followed; "unknown" over it while the server does not answer
 function renderStatus(run) {
   const node = $("run-status");
-  const word = run === null ? "idle" : run.status;
+  const known = run === null ? "idle" : run.status;
+  const word = reach.down ? "unknown" : known;
+  const what = run === null ? "" : ` run ${run.id} · ${run.name}`;
   node.className = `pill st-${word}`;
   node.replaceChildren(Object.assign(document.createElement("b"), { className: "word", textContent: word }),
-    run === null ? "" : ` run ${run.id} · ${run.name}`);
+    reach.down && run !== null ? ` (last seen ${known}:${what})` : what);
   node.dataset.status = word;
+  node.title = reach.down ? `The server does not answer: the rig's state is unknown. Last seen: ${known}${what}.`
+    : `${known}${what}`;
 }
 
 session.onChange((run, prev) => {
@@ -191,9 +240,8 @@ async function loadBasics() {
     if (!controls.loaded) await controls.loadPresets();
     api.params().then((p) => live.setLimits(p)).catch(() => {});
     api.stats().then((s) => health.update(s)).catch(() => {});
-    messages.delete("The server does not answer.");
   } catch (err) {
-    if (err.status === undefined) messages.add("The server does not answer.");
+    if (err.status === undefined) reach.suspect(); // no answer at all: is the server there?
   }
   showMessages();
   runs.refresh();
@@ -206,14 +254,19 @@ stream.on("state", ({ connected }) => {
   connection.className = `pill ${connected ? "conn-ok" : "conn-down"}`;
   connection.dataset.state = connected ? "connected" : "disconnected";
   connection.dataset.hellos = String(stream.hellos);
+  if (!connected) reach.lost(); // on the close event itself: a killed server is seen at once
 });
 stream.on("hello", (msg) => {
+  let caughtUp = Promise.resolve();
   if (msg.run) {
     live.configure(msg);
     session.update({ id: msg.run.id, name: msg.run.name, status: "running" });
   } else if (session.live) {
-    checkRun(); // it ended while we were away (or the server restarted: interrupted)
+    caughtUp = checkRun(); // it ended while we were away (or the server restarted: interrupted)
   }
+  caughtUp.finally(() => {
+    if (stream.connected) reach.found(); // up again with the server's word on the run
+  });
   loadBasics();
 });
 stream.on("run_started", (msg) => {
@@ -234,6 +287,6 @@ stream.on("unauthorized", () => {
 });
 stream.on("protocol_error", ({ message }) => console.warn("stream:", message));
 
-renderStatus(null);
+showReach(); // up: the page itself just came from the server
 loadBasics();
 stream.start();

@@ -3,6 +3,8 @@
 // connection state, so the page can say when it is disconnected and carry on after a
 // server restart. A connection that goes silent for WATCHDOG_MS is treated as dead: the
 // server sends stats every 0.5 s while a client is connected, so silence means a dead link.
+// The "state" handlers hear of a lost connection in the close event itself (a killed
+// server's sockets close at once), not only from the watchdog.
 
 const QCS1_MAGIC = 0x31534351; // "QCS1" read as a little-endian uint32
 const QCS1_HEADER_SIZE = 24;
@@ -95,6 +97,14 @@ export class Stream {
     clearTimeout(this.timers.reconnect);
     if (this.ws !== null) this.ws.close();
     else this.open();
+  }
+
+  /** The server answers again: try now rather than after the back-off (a connection being
+   * opened is left to finish). */
+  hurry() {
+    if (this.ws !== null) return;
+    this.backoff = BACKOFF_MIN_MS;
+    this.open();
   }
 
   open() {
