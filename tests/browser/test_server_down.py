@@ -32,11 +32,12 @@ BANNER = "[data-testid=server-banner]"
 STATE_JS = """() => {
   const q = (s) => document.querySelector(s);
   const off = (s) => q(s).matches(':disabled');
+  const banner = q('[data-testid=server-banner]');
   return {
     server: document.body.dataset.server,
     status: q('[data-testid=run-status]').dataset.status,
     pill: q('[data-testid=run-status]').textContent,
-    banner: q('[data-testid=server-banner]').hidden ? null : q('[data-testid=server-banner]').textContent,
+    banner: banner.hidden ? null : banner.textContent,
     stop: off('[data-testid=stop-run]'), start: off('[data-testid=start-run]'),
     preset: off('[data-testid=preset-select]'),
     kp: off('[data-testid=gain-kp]'), ki: off('[data-testid=gain-ki]'),
