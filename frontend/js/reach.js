@@ -11,7 +11,7 @@
 // server's, not the one from before. An HTTP call elsewhere that got no answer can ask for a
 // probe (suspect()), e.g. when the page loads while the stream has never connected.
 
-const PROBE_TIMEOUT_MS = 2000;
+const PROBE_TIMEOUT_MS = 4000; // long enough for a server busy with other work
 const RETRY_MS = 1000;
 
 /** True if GET api/health answers (any HTTP status: something answered) within timeoutMs. */
