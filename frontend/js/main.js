@@ -8,6 +8,7 @@
 //   runs.js      history, CSV, overlay   analysis.js Bode, modes, LQR
 //   health.js    loop statistics         session.js  the run being followed
 //   reach.js     is the server there (up / down: banner, controls, status "unknown")
+//   sidepanel.js the side panel's fold, remembered
 
 import { api, END_EVENTS, requestToken, setTokenPrompt, storeToken } from "./api.js";
 import { Analysis } from "./analysis.js";
@@ -17,6 +18,7 @@ import { LiveView } from "./live.js";
 import { clock, Reach } from "./reach.js";
 import { RunList } from "./runs.js";
 import { Session } from "./session.js";
+import { sidePanel } from "./sidepanel.js";
 import { Stream } from "./stream.js";
 import { Tuning } from "./tuning.js";
 
@@ -50,30 +52,6 @@ function toast(text, bad = false) {
     t.hidden = true;
   }, bad ? 10000 : 4000);
 }
-
-// ---- the side panel: shown or hidden by the top bar's button, remembered for this site
-const SIDE_KEY = "quartercar.side";
-function showSide(open, remember = true) {
-  document.body.dataset.side = open ? "open" : "collapsed";
-  const button = $("side-toggle");
-  button.setAttribute("aria-expanded", String(open));
-  button.title = open ? "Hide the side panel (Test, Live tuning)" : "Show the side panel (Test, Live tuning)";
-  if (remember) {
-    try {
-      localStorage.setItem(SIDE_KEY, open ? "open" : "collapsed");
-    } catch {
-      // storage refused (private mode): the choice lasts for this page only
-    }
-  }
-}
-function rememberedSide() {
-  try {
-    return localStorage.getItem(SIDE_KEY);
-  } catch {
-    return null;
-  }
-}
-showSide(rememberedSide() !== "collapsed", false);
 
 const uPlot = await loadUplot();
 const messages = new Set();
@@ -143,8 +121,8 @@ tabs.forEach(([t], i) => {
   });
 });
 
-$("side-toggle").addEventListener("click", () => {
-  showSide(document.body.dataset.side !== "open");
+// ---- the side panel, folded away or shown by the top bar's button
+sidePanel($("side-toggle"), () => {
   if (!$("view-analysis").hidden) analysis.show(); // redraw the Bode plot at the new width
 });
 
