@@ -79,11 +79,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "e-stop, analysis. Contract: docs/api.md and "
                               "docs/stream-protocol.md.")
     app.state.settings = settings
-    from server import api, frontend, stream
+    from server import api, frontend, gainroutes, stream
 
     app.include_router(api.open_router)
     app.include_router(api.router)
     app.include_router(stream.router)
+    app.include_router(gainroutes.router)
     frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)
     app.add_exception_handler(RequestValidationError, _validation_error)

@@ -235,6 +235,12 @@ class Rig:
         return {"loop": loop, "gains": applied, "index": index, "gate": verdict.reason}
 
     @property
+    def live_gains(self) -> dict[str, Any]:
+        """The live run's accepted gain changes as the gate sees them (check_gains' keyword
+        arguments; empty before the first, and after a new run starts)."""
+        return dict(self._live_gains)
+
+    @property
     def live(self) -> LiveRun | None:
         """The run holding the rig, if any: its id, scenario, channels, pace, status."""
         return self.lifecycle.live

@@ -40,7 +40,7 @@ from sim.pid import PidGains
 from sim.scenario import Scenario
 
 __all__ = ["MAX_DELAY_TICKS", "STABILITY_MARGIN", "GateResult", "check_gains", "delay_margin",
-           "delay_ticks_of"]
+           "delay_ticks_of", "stability_limit"]
 
 STABILITY_MARGIN = 1e-9
 """stable ⇔ spectral radius < 1 − STABILITY_MARGIN."""
@@ -180,7 +180,7 @@ def _stable(plant: Plant, g: Loop) -> bool:
     return spectral_radius(loop_matrix(plant, g))[0] < 1.0 - STABILITY_MARGIN
 
 
-def _limit(plant: Plant, make: Callable[[float], Loop]) -> float:
+def stability_limit(plant: Plant, make: Callable[[float], Loop]) -> float:
     """The scale s in (0, 1) where the loop make(s) loses stability (make(0) is stable, make(1)
     not): halve s until stable, then bisect that octave to a relative 2^-_BISECTIONS."""
     lo = 0.5
@@ -205,7 +205,7 @@ def _culprit(plant: Plant, g: Loop, given: dict[str, bool]) -> str:
         def one(s: float, scale: Callable[[Loop, float], Loop] = scale) -> Loop:
             return scale(g, s)
         if _stable(plant, one(0.0)):
-            bound = value * _limit(plant, one)
+            bound = value * stability_limit(plant, one)
             size = "high" if value > 0.0 else "large in magnitude"
             blamed.append(f"{label} = {value:.4g} {unit} is too {size} (stable up to about "
                           f"{bound:.4g} {unit} with the other gains as they are)")
@@ -220,7 +220,7 @@ def _culprit(plant: Plant, g: Loop, given: dict[str, bool]) -> str:
     names = ", ".join(knob[0].removeprefix("the ") for knob in knobs)
     if _stable(plant, every(0.0)):
         return (f"no single gain is to blame: with {names} all scaled by a factor below "
-                f"about {_limit(plant, every):.4g} the loop is stable")
+                f"about {stability_limit(plant, every):.4g} the loop is stable")
     return f"lowering {names} does not stabilise it: the other gains are at fault"
 
 
