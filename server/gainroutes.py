@@ -10,24 +10,26 @@ store a moment after the PATCH answers). The actuation delay is the one the gate
 live change with (server.rig Rig.change_gains): on a network rig at least one period, the
 delay the run measured while it is live, or the one its `link` event recorded.
 
-The computation (about 30 ms for three gains on the simulator, 50 ms ten periods late,
-`python -m timeit`, docs/dashboard.md) runs in the analysis pool (server.analysispool) as
-/api/bode does, so the web process's event loop stays free for the e-stop; its JSON is kept
-per (run, active gains, delay) in the app (GAIN_LIMITS_CACHE answers), so the page's refresh
-after each change costs one computation and a re-read costs none.
+The computation takes about 30 ms for three gains on the simulator and 50 ms ten periods
+late (`python -m timeit`, docs/api.md). It runs in the web process's thread pool, one at a
+time (a lock), and its JSON is kept per (run, active gains, delay) in the app
+(GAIN_LIMITS_CACHE answers): a run's gains change only through a PATCH the gate accepted,
+so the page's refresh after each change costs one computation and a re-read none. Not the
+analysis pool: its workers run niced, and on the loaded
+development machine the first answer from there took 6-30 s, by when the operator has long
+typed the next gain.
 """
 
 from __future__ import annotations
 
 import json
+import threading
 from collections import OrderedDict
 from typing import Any
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
-from starlette.concurrency import run_in_threadpool
 
-from server.analysispool import AnalysisPool
 from server.api import RigDep, run_or_404
 from server.auth import require_token
 from server.jsonbody import CheckedJsonRoute
@@ -39,6 +41,7 @@ router = APIRouter(prefix="/api", dependencies=[Depends(require_token)],
 
 GAIN_LIMITS_CACHE = 64
 """How many answers the app keeps (least recently used first out)."""
+_SETUP = threading.Lock()  # makes an app's cache and lock once
 _KWARG = {"force_pid": "force_pid", "position_pid": "position_pid", "lqr": "lqr_K",
           "skyhook": "skyhook_c_sky_Nspm"}
 
@@ -77,7 +80,7 @@ def delay_of(rig: Any, run: dict[str, Any], live: bool) -> int:
 
 def limits_json(run_id: int, scenario: dict[str, Any], config: RigConfig,
                 gains: dict[str, Any], delay_ticks: int) -> bytes:
-    """The answer's JSON (docs/api.md): a job of the analysis pool."""
+    """The answer's JSON (docs/api.md)."""
     from sim.gainrange import BASIS, gain_limits
     from sim.scenario import scenario_from_mapping
 
@@ -103,25 +106,28 @@ def limits_json(run_id: int, scenario: dict[str, Any], config: RigConfig,
 @router.get("/runs/{run_id}/gain-limits",
             summary="each live gain's stable range, the others held (the gate's model)",
             response_class=JSONResponse)
-async def gain_limits_route(run_id: int, request: Request, rig: RigDep) -> Response:
-    run = await run_in_threadpool(run_or_404, rig, run_id)  # the store, off the event loop
+def gain_limits_route(run_id: int, request: Request, rig: RigDep) -> Response:
+    # sync: FastAPI runs it in its thread pool, off the event loop (the store, the numbers)
+    run = run_or_404(rig, run_id)
     live = rig.live is not None and rig.live.run_id == run_id
     gains = active_gains(run)
     if live:
         gains.update(rig.live_gains)
     delay = delay_of(rig, run, live)
     key = (run_id, repr(sorted(gains.items())), delay)
-    cache: OrderedDict[tuple[int, str, int], bytes] | None = getattr(
-        request.app.state, "gain_limits_cache", None)
-    if cache is None:
-        cache = request.app.state.gain_limits_cache = OrderedDict()
-    data = cache.get(key)
-    if data is None:
-        pool: AnalysisPool = request.app.state.analysis
-        data = await pool.run(limits_json, run_id, run["scenario"], rig.config, gains, delay)
-        cache[key] = data
-        while len(cache) > GAIN_LIMITS_CACHE:
-            cache.popitem(last=False)
-    else:
-        cache.move_to_end(key)
+    state = request.app.state
+    with _SETUP:
+        if not hasattr(state, "gain_limits_cache"):
+            state.gain_limits_cache = OrderedDict()
+            state.gain_limits_lock = threading.Lock()
+    cache: OrderedDict[tuple[int, str, int], bytes] = state.gain_limits_cache
+    with state.gain_limits_lock:  # one computation at a time; a second asker finds it kept
+        data = cache.get(key)
+        if data is None:
+            data = limits_json(run_id, run["scenario"], rig.config, gains, delay)
+            cache[key] = data
+            while len(cache) > GAIN_LIMITS_CACHE:
+                cache.popitem(last=False)
+        else:
+            cache.move_to_end(key)
     return Response(data, media_type="application/json")

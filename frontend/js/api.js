@@ -103,6 +103,7 @@ export const api = {
   start: (body) => call("POST", "api/runs", body),
   stop: (id) => call("POST", `api/runs/${id}/stop`),
   gains: (id, body) => call("PATCH", `api/runs/${id}/gains`, body),
+  gainLimits: (id) => call("GET", `api/runs/${id}/gain-limits`),
   stats: () => call("GET", "api/stats"),
   modes: () => call("GET", "api/modes"),
   lqr: (weights) => call("GET", `api/lqr${query(weights)}`),

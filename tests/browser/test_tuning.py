@@ -1,0 +1,216 @@
+"""The Live tuning box (frontend/js/tuning.js, gainfield.js) in real Chromium against a real
+`quartercar serve`, on a 60 s force-loop run started over REST that the page follows:
+
+- typing a gain one key a second, pausing and leaving the field change nothing in the loop
+  (the run's events over REST, the page's log) until Enter; then exactly one gain_change;
+- ArrowUp held on kd never makes a value at or above the stable maximum the route gives;
+- a value above the limit typed and applied is refused with a headline and the server's
+  text, stays in the field marked invalid, and no gain_change with it exists; the e-stop
+  (Escape) discards the pending edit.
+
+Each test starts its run and stops it at its end. Screenshots of the box at 1280×800 and
+1024×640 go to test-artifacts/tuning-*.png.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from live_server import Server
+
+from sim.presets import preset
+
+pytestmark = pytest.mark.browser
+OpenPage = Callable[..., Any]
+
+KP, KI, KD = "[data-testid=gain-kp]", "[data-testid=gain-ki]", "[data-testid=gain-kd]"
+LOG = "[data-testid=gain-log] li"
+MSG = "[data-testid=tune-msg]"
+BOX = "[data-testid=tuning]"
+HTTP_4XX = re.compile(r"Failed to load resource: the server responded with a status of 4\d\d")
+SIZES = ((1280, 800), (1024, 640))
+DURATION_S = 60.0
+"""Long enough to type in on a loaded machine; each test stops its run."""
+
+
+class Live:
+    """The page following one live force-loop run, and the run over REST."""
+
+    def __init__(self, tab: Any, server: Server, shots: Path) -> None:
+        self.tab = tab
+        self.page = tab.page
+        self.server = server
+        self.shots = shots
+        scenario = {**preset("force-sine-0.5hz"), "name": "tuning-force",
+                    "duration_s": DURATION_S}
+        r = server.post("/api/runs", json={"scenario": scenario, "pace": "realtime"})
+        assert r.status_code == 201, r.text
+        self.run_id = int(r.json()["id"])
+        # the page follows the run the stream announces; the range comes from the route
+        self.page.wait_for_function(
+            "(id) => document.querySelector('[data-testid=run-status]').textContent"
+            ".includes(`run ${id}`) && !document.querySelector('[data-testid=gain-kp]')"
+            ".disabled", arg=self.run_id)
+        self.page.wait_for_function(
+            "() => document.querySelector('[data-testid=gain-kd-range]').dataset.stableMax")
+
+    def gain_changes(self) -> list[dict[str, Any]]:
+        run = self.server.get(f"/api/runs/{self.run_id}").json()
+        return [e for e in run["events"] if e["kind"] == "gain_change"]
+
+    def limits(self) -> dict[str, Any]:
+        r = self.server.get(f"/api/runs/{self.run_id}/gain-limits")
+        assert r.status_code == 200, r.text
+        gains: dict[str, Any] = r.json()["gains"]
+        return gains
+
+    def log_count(self) -> int:
+        return int(self.page.locator(LOG).count())
+
+    def shoot(self, name: str) -> None:
+        for w, h in SIZES:
+            self.page.set_viewport_size({"width": w, "height": h})
+            self.page.wait_for_timeout(150)
+            self.page.locator(BOX).screenshot(path=str(self.shots / f"tuning-{name}-{w}x{h}.png"))
+        self.page.set_viewport_size({"width": SIZES[0][0], "height": SIZES[0][1]})
+
+    def stop(self) -> None:
+        self.server.post(f"/api/runs/{self.run_id}/stop")  # 409 once it has ended: fine
+        self.page.wait_for_function(
+            "() => !['queued', 'running'].includes(document.querySelector("
+            "'[data-testid=run-status]').dataset.status)")
+
+
+@pytest.fixture()
+def live(open_page: OpenPage, server: Server, artifacts: Path) -> Iterator[Live]:
+    tab = open_page()
+    tab.page.goto(server.url + "/")
+    tab.page.wait_for_function(
+        "() => document.querySelector('[data-testid=connection]').dataset.state === 'connected'")
+    run = Live(tab, server, artifacts)
+    try:
+        yield run
+    finally:
+        run.stop()
+    assert tab.errors == [e for e in tab.errors if HTTP_4XX.search(e)]  # only the 409s
+
+
+def test_typing_one_key_a_second_changes_nothing_until_enter(live: Live) -> None:
+    page = live.page
+    kp = page.locator(KP)
+    assert kp.input_value() == "0.4"
+    assert kp.get_attribute("type") == "text" and kp.get_attribute("inputmode") == "decimal"
+    assert "stable 0 – " in str(page.text_content("[data-testid=gain-kp-range]"))
+    kp.click()
+    kp.press("Control+a")
+    for key in "0.55":
+        page.keyboard.type(key)
+        page.wait_for_timeout(1000)  # longer than any pause the old page applied on
+        assert live.gain_changes() == []
+        assert live.log_count() == 0
+    assert kp.get_attribute("data-pending") == "true"
+    assert "pending" in str(kp.get_attribute("class"))
+    assert page.text_content("[data-testid=gain-kp-state]") == "pending: 0.55 (active 0.4)"
+    assert page.locator("[data-testid=tune-apply]").is_enabled()
+    # leaving the field (a `change` event) applies nothing either
+    page.click("#h-tune")
+    page.wait_for_timeout(1000)
+    assert live.gain_changes() == []
+    live.shoot("pending")
+
+    kp.press("Enter")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=tune-msg]').textContent.startsWith('Applied')")
+    changes = live.gain_changes()
+    assert len(changes) == 1
+    assert changes[0]["loop"] == "force_pid"
+    assert (changes[0]["gains"]["kp"], changes[0]["gains"]["ki"],
+            changes[0]["gains"]["kd"]) == (0.55, 40.0, 0.0)
+    page.wait_for_function("(sel) => document.querySelectorAll(sel).length === 1", arg=LOG)
+    assert "kp 0.55 ki 40 kd 0" in str(page.text_content(LOG))
+    assert kp.get_attribute("data-pending") == "false"
+    assert page.text_content("[data-testid=gain-kp-state]") == "active 0.55 V/N"
+    # the ranges are refreshed for the new kp: ki's limit is the route's for kp 0.55
+    ki_max = live.limits()["ki"]["stable_max"]
+    page.wait_for_function(
+        "(m) => document.querySelector('[data-testid=gain-ki-range]').dataset.stableMax"
+        " === String(m)", arg=ki_max)
+    page.wait_for_timeout(1500)
+    assert len(live.gain_changes()) == 1  # exactly one
+    live.shoot("applied")
+
+
+def test_arrow_up_on_kd_never_reaches_the_stable_maximum(live: Live) -> None:
+    page = live.page
+    kd = page.locator(KD)
+    kd.fill("0.0002")
+    stable_max = float(live.limits()["kd"]["stable_max"])
+    assert 0.0002 < 0.9 * stable_max
+    values = []
+    for i in range(40):  # 1.1^36 · 2^4 ≈ 500 times the start: far past the limit
+        kd.press("Shift+ArrowUp" if i % 10 == 9 else "ArrowUp")
+        values.append(float(kd.input_value()))
+    assert values[0] == pytest.approx(0.00022)  # ×1.1
+    assert all(b >= a for a, b in zip(values, values[1:], strict=False)), " ".join(map(str, values))
+    assert max(values) < stable_max
+    assert max(values) <= 0.9 * stable_max
+    assert max(values) > 0.85 * stable_max  # it got there and stopped
+    assert kd.get_attribute("data-clamped") == "true"
+    assert "stopped at 0.9 × stable max" in str(page.text_content("[data-testid=gain-kd-state]"))
+    assert float(page.get_attribute("[data-testid=gain-kd-range]", "data-stable-max") or 0) \
+        == stable_max
+    assert kd.get_attribute("data-pending") == "true"
+    live.shoot("clamped")
+    # the steps edited the field only
+    page.wait_for_timeout(800)
+    assert live.gain_changes() == []
+    assert live.log_count() == 0
+    # ArrowDown divides; Revert puts the active value back
+    before = float(kd.input_value())
+    kd.press("ArrowDown")
+    assert float(kd.input_value()) == pytest.approx(before / 1.1, rel=1e-3)
+    page.click("[data-testid=tune-revert]")
+    assert kd.input_value() == "0"
+    assert kd.get_attribute("data-pending") == "false"
+    assert live.gain_changes() == []
+
+
+def test_a_value_above_the_limit_is_refused_and_never_reaches_the_loop(live: Live) -> None:
+    page = live.page
+    kp = page.locator(KP)
+    kp_max = float(live.limits()["kp"]["stable_max"])
+    kp.fill("2.5")
+    assert 2.5 > kp_max
+    page.click("[data-testid=tune-apply]")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=tune-msg]').dataset.kind === 'refused'")
+    headline = page.text_content(f"{MSG} .tune-headline")
+    assert headline == "Refused: kp 2.5 V/N makes the force loop unstable"
+    details = page.locator(f"{MSG} details")
+    assert details.get_attribute("open") is None  # the full text on demand
+    assert "closed loop unstable at 1000 Hz" in str(details.text_content())
+    details.locator("summary").click()
+    assert details.get_attribute("open") is not None
+    assert kp.input_value() == "2.5"
+    assert kp.get_attribute("aria-invalid") == "true"
+    assert page.locator(KI).get_attribute("aria-invalid") is None
+    live.shoot("refused")
+    assert [e for e in live.gain_changes() if e["gains"]["kp"] == 2.5] == []
+    assert live.gain_changes() == []
+    assert live.log_count() == 0
+
+    # Escape is still the page's e-stop, from inside the field; the pending edit goes
+    kp.focus()
+    page.keyboard.press("Escape")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=run-status]').dataset.status === 'estopped'")
+    run = live.server.get(f"/api/runs/{live.run_id}").json()
+    assert run["status"] == "estopped"
+    assert [e["kind"] for e in run["events"]] == ["estop"]
+    assert kp.input_value() == "0.4"
+    assert kp.get_attribute("data-pending") == "false"
+    assert kp.is_disabled()
