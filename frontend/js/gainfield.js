@@ -158,7 +158,7 @@ export class GainField {
     else if (this.value === null) text = `not a number (active ${fmt(this.active)})`;
     else text = `pending: ${fmt(this.value)} (active ${fmt(this.active)})`;
     if (this.clamped && this.limit) {
-      text += ` · stopped at ${CAP} × stable max ${fmt(this.limit.stable_max)}${u}`;
+      text += ` · stopped at ${CAP} × the stable max (${fmt(this.limit.stable_max)}${u})`;
     }
     this.state.textContent = text;
     this.state.classList.toggle("pending", pending);

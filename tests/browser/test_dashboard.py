@@ -216,13 +216,14 @@ def test_live_gains_change_refusal_and_estop_button(dash: Dash) -> None:
     assert events[0]["gains"]["kp"] == 0.5
     page.wait_for_function("() => document.querySelectorAll('#gain-log li').length === 1")
 
-    # the safety gate refuses an unstable loop: reason shown, input back to what acts
+    # the safety gate refuses an unstable loop: reason shown, the refused value kept marked
     kp.fill("5")
     kp.press("Enter")
     page.wait_for_function(
         "() => document.getElementById('tune-msg').textContent.startsWith('Refused')")
     assert "unstable" in str(page.text_content("#tune-msg"))
-    assert kp.input_value() == "0.5"
+    assert kp.input_value() == "5"
+    assert kp.get_attribute("aria-invalid") == "true"
     assert len([e for e in dash.run(run_id)["events"] if e["kind"] == "gain_change"]) == 1
     dash.shot("05-gain-change")
 

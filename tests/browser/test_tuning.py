@@ -96,7 +96,9 @@ def live(open_page: OpenPage, server: Server, artifacts: Path) -> Iterator[Live]
         yield run
     finally:
         run.stop()
-    assert tab.errors == [e for e in tab.errors if HTTP_4XX.search(e)]  # only the 409s
+        errors = list(tab.errors)
+        tab.page.context.close()  # a page left open would follow (and draw) the next run
+    assert errors == [e for e in errors if HTTP_4XX.search(e)]  # only the 409s
 
 
 def test_typing_one_key_a_second_changes_nothing_until_enter(live: Live) -> None:
@@ -160,7 +162,7 @@ def test_arrow_up_on_kd_never_reaches_the_stable_maximum(live: Live) -> None:
     assert max(values) <= 0.9 * stable_max
     assert max(values) > 0.85 * stable_max  # it got there and stopped
     assert kd.get_attribute("data-clamped") == "true"
-    assert "stopped at 0.9 × stable max" in str(page.text_content("[data-testid=gain-kd-state]"))
+    assert "stopped at 0.9 × the stable max" in str(page.text_content("[data-testid=gain-kd-state]"))
     assert float(page.get_attribute("[data-testid=gain-kd-range]", "data-stable-max") or 0) \
         == stable_max
     assert kd.get_attribute("data-pending") == "true"
