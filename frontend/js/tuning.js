@@ -56,6 +56,7 @@ export class Tuning {
     this.logged = new Set();
     this.lastLqr = null;
     this.lqrOwnIndex = null; // the tick of this page's last weight-set change
+    this.lqrInFlight = false;
     this.limitsAsked = 0;
     const field = (name, id) => new GainField(name, byId(id), byId(`${id}-state`), byId(`${id}-range`));
     this.fields = { kp: field("kp", "gain-kp"), ki: field("ki", "gain-ki"), kd: field("kd", "gain-kd") };
@@ -233,8 +234,9 @@ export class Tuning {
     this.message("Reverted to the active gains.", "");
   }
 
-  /** One PATCH at a time, in order; onOk(answer) on success, the fields asked marked on refusal. */
-  send(body, asked, onOk) {
+  /** One PATCH at a time, in order; onOk(answer) on success, the fields asked marked and
+   * onFail() on refusal. */
+  send(body, asked, onOk, onFail = () => {}) {
     const runId = this.runId;
     this.queue = this.queue.then(async () => {
       if (runId !== this.runId || !this.live) return;
@@ -246,6 +248,7 @@ export class Tuning {
         this.ui.msg.title = res.gate ?? "";
         this.refreshLimits();
       } catch (err) {
+        onFail();
         this.refused(err, asked);
       }
       this.showButtons();
@@ -315,13 +318,19 @@ export class Tuning {
   applyLqr() {
     const weights = this.ui.weights.value;
     if (this.ui.weights.disabled || weights === "" || weights === this.lqrActive) return Promise.resolve();
+    const before = this.lastLqr;
+    this.lastLqr = weights; // the event carries K only, and may come before the answer: name it now
+    this.lqrInFlight = true;
     return this.send({ lqr: { weights } }, { lqr: { weights: { value: weights, changed: true } } }, (res) => {
-      this.lastLqr = weights; // the event carries K only: name it after what was asked
       this.lastIndex.lqr = res.index;
       this.lqrOwnIndex = res.index;
       this.lqrActive = weights;
       this.ui.weights.removeAttribute("aria-invalid");
       this.showLqr();
+    }, () => {
+      this.lastLqr = before;
+    }).finally(() => {
+      this.lqrInFlight = false;
     });
   }
 
@@ -358,7 +367,7 @@ export class Tuning {
       if (this.pid && ev.loop === this.pid) for (const k of PID) this.fields[k].setActive(gains[k]);
       if (ev.loop === "skyhook") this.sky.setActive(gains.c_sky_Nspm);
       // a weight set changed elsewhere (another page, before a reload): its event has K only
-      if (ev.loop === "lqr" && ev.index !== this.lqrOwnIndex) {
+      if (ev.loop === "lqr" && !this.lqrInFlight && ev.index !== this.lqrOwnIndex) {
         if (this.ui.weights.dataset.pending !== "true") this.ui.weights.value = "";
         this.lqrActive = "";
         this.showLqr();

@@ -14,6 +14,7 @@ Each test starts its run and stops it at its end. Screenshots of the box at 1280
 
 from __future__ import annotations
 
+import itertools
 import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -40,23 +41,31 @@ DURATION_S = 60.0
 class Live:
     """The page following one live force-loop run, and the run over REST."""
 
-    def __init__(self, tab: Any, server: Server, shots: Path) -> None:
+    def __init__(self, tab: Any, server: Server, shots: Path,
+                 scenario: dict[str, Any] | None = None, ready: str = "gain-kd") -> None:
         self.tab = tab
         self.page = tab.page
         self.server = server
         self.shots = shots
-        scenario = {**preset("force-sine-0.5hz"), "name": "tuning-force",
-                    "duration_s": DURATION_S}
+        if scenario is None:
+            scenario = {**preset("force-sine-0.5hz"), "name": "tuning-force",
+                        "duration_s": DURATION_S}
         r = server.post("/api/runs", json={"scenario": scenario, "pace": "realtime"})
         assert r.status_code == 201, r.text
         self.run_id = int(r.json()["id"])
         # the page follows the run the stream announces; the range comes from the route
         self.page.wait_for_function(
             "(id) => document.querySelector('[data-testid=run-status]').textContent"
-            ".includes(`run ${id}`) && !document.querySelector('[data-testid=gain-kp]')"
-            ".disabled", arg=self.run_id)
+            ".includes(`run ${id}`)", arg=self.run_id)
         self.page.wait_for_function(
-            "() => document.querySelector('[data-testid=gain-kd-range]').dataset.stableMax")
+            "(t) => !document.querySelector(`[data-testid=${t}]`).disabled", arg=ready)
+        if ready == "lqr-weights":
+            self.page.wait_for_function(
+                "() => !document.querySelector('[data-testid=lqr-weights]').disabled")
+        else:
+            self.page.wait_for_function(
+                "(t) => document.querySelector(`[data-testid=${t}-range]`).dataset.stableMax",
+                arg=ready)
 
     def gain_changes(self) -> list[dict[str, Any]]:
         run = self.server.get(f"/api/runs/{self.run_id}").json()
@@ -86,19 +95,34 @@ class Live:
 
 
 @pytest.fixture()
-def live(open_page: OpenPage, server: Server, artifacts: Path) -> Iterator[Live]:
-    tab = open_page()
-    tab.page.goto(server.url + "/")
-    tab.page.wait_for_function(
-        "() => document.querySelector('[data-testid=connection]').dataset.state === 'connected'")
-    run = Live(tab, server, artifacts)
-    try:
-        yield run
-    finally:
+def follow(open_page: OpenPage, server: Server, artifacts: Path
+           ) -> Iterator[Callable[..., Live]]:
+    """follow(scenario=None, ready=...): a new page following a new live run (by default
+    the force loop's); the run is stopped and the page closed after the test."""
+    made: list[tuple[Any, Live]] = []
+
+    def make(scenario: dict[str, Any] | None = None, ready: str = "gain-kd") -> Live:
+        tab = open_page()
+        tab.page.goto(server.url + "/")
+        tab.page.wait_for_function(
+            "() => document.querySelector('[data-testid=connection]').dataset.state"
+            " === 'connected'")
+        run = Live(tab, server, artifacts, scenario, ready)
+        made.append((tab, run))
+        return run
+
+    yield make
+    errors = []
+    for tab, run in made:
         run.stop()
-        errors = list(tab.errors)
+        errors += tab.errors
         tab.page.context.close()  # a page left open would follow (and draw) the next run
     assert errors == [e for e in errors if HTTP_4XX.search(e)]  # only the 409s
+
+
+@pytest.fixture()
+def live(follow: Callable[..., Live]) -> Live:
+    return follow()
 
 
 def test_typing_one_key_a_second_changes_nothing_until_enter(live: Live) -> None:
@@ -151,18 +175,19 @@ def test_arrow_up_on_kd_never_reaches_the_stable_maximum(live: Live) -> None:
     kd = page.locator(KD)
     kd.fill("0.0002")
     stable_max = float(live.limits()["kd"]["stable_max"])
-    assert 0.0002 < 0.9 * stable_max
+    assert 0.9 * stable_max > 0.0002
     values = []
     for i in range(40):  # 1.1^36 · 2^4 ≈ 500 times the start: far past the limit
         kd.press("Shift+ArrowUp" if i % 10 == 9 else "ArrowUp")
         values.append(float(kd.input_value()))
     assert values[0] == pytest.approx(0.00022)  # ×1.1
-    assert all(b >= a for a, b in zip(values, values[1:], strict=False)), " ".join(map(str, values))
+    assert all(b >= a for a, b in itertools.pairwise(values)), values
     assert max(values) < stable_max
     assert max(values) <= 0.9 * stable_max
     assert max(values) > 0.85 * stable_max  # it got there and stopped
     assert kd.get_attribute("data-clamped") == "true"
-    assert "stopped at 0.9 × the stable max" in str(page.text_content("[data-testid=gain-kd-state]"))
+    state = str(page.text_content("[data-testid=gain-kd-state]"))
+    assert "stopped at 0.9 × the stable max" in state
     assert float(page.get_attribute("[data-testid=gain-kd-range]", "data-stable-max") or 0) \
         == stable_max
     assert kd.get_attribute("data-pending") == "true"
@@ -186,7 +211,7 @@ def test_a_value_above_the_limit_is_refused_and_never_reaches_the_loop(live: Liv
     kp = page.locator(KP)
     kp_max = float(live.limits()["kp"]["stable_max"])
     kp.fill("2.5")
-    assert 2.5 > kp_max
+    assert kp_max < 2.5
     page.click("[data-testid=tune-apply]")
     page.wait_for_function(
         "() => document.querySelector('[data-testid=tune-msg]').dataset.kind === 'refused'")
@@ -216,3 +241,57 @@ def test_a_value_above_the_limit_is_refused_and_never_reaches_the_loop(live: Liv
     assert kp.input_value() == "0.4"
     assert kp.get_attribute("data-pending") == "false"
     assert kp.is_disabled()
+
+
+def test_skyhook_c_sky_has_its_range_and_applies_on_enter_only(
+        follow: Callable[..., Live]) -> None:
+    scenario = {"name": "tuning-skyhook", "road": {"kind": "sine", "amplitude_m": 0.002,
+                                                   "frequency_hz": 1.5},
+                "controller": {"kind": "skyhook", "c_sky_Nspm": 500.0},
+                "duration_s": DURATION_S}
+    live = follow(scenario, ready="c-sky")
+    page = live.page
+    sky = page.locator("[data-testid=c-sky]")
+    assert sky.input_value() == "500"
+    assert page.locator(KP).is_disabled()  # no PID loop on the ideal actuator
+    limit = live.limits()["c_sky_Nspm"]
+    assert str(page.text_content("[data-testid=c-sky-range]")).startswith("stable 0 – ")
+    assert float(page.get_attribute("[data-testid=c-sky-range]", "data-stable-max") or 0) \
+        == limit["stable_max"]
+    for _ in range(3):
+        sky.press("Shift+ArrowUp")  # 500 → 1000 → 2000 → 4000
+    assert sky.input_value() == "4000"
+    assert sky.get_attribute("data-pending") == "true"
+    page.wait_for_timeout(1000)
+    assert live.gain_changes() == []
+    sky.press("Enter")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=tune-msg]').textContent.startsWith('Applied')")
+    changes = live.gain_changes()
+    assert [(e["loop"], e["gains"]) for e in changes] == [("skyhook", {"c_sky_Nspm": 4000.0})]
+    page.wait_for_function("(sel) => document.querySelectorAll(sel).length === 1", arg=LOG)
+    assert "c_sky 4000" in str(page.text_content(LOG))
+    assert page.text_content("[data-testid=c-sky-state]") == "active 4000 N·s/m"
+
+
+def test_the_lqr_weight_set_is_pending_until_apply(follow: Callable[..., Live]) -> None:
+    scenario = {**preset("sine-0.5hz-lqr"), "name": "tuning-lqr", "duration_s": DURATION_S}
+    live = follow(scenario, ready="lqr-weights")
+    page = live.page
+    weights = page.locator("[data-testid=lqr-weights]")
+    assert weights.input_value() == "ride-moderate"
+    weights.select_option("road-holding")
+    assert weights.get_attribute("data-pending") == "true"
+    assert page.text_content("[data-testid=lqr-weights-state]") == \
+        "pending: road-holding (active ride-moderate)"
+    page.wait_for_timeout(1000)
+    assert live.gain_changes() == []
+    page.click("[data-testid=tune-apply]")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=tune-msg]').textContent.startsWith('Applied')")
+    changes = live.gain_changes()
+    assert len(changes) == 1 and changes[0]["loop"] == "lqr"
+    assert weights.get_attribute("data-pending") == "false"
+    assert page.text_content("[data-testid=lqr-weights-state]") == "active road-holding"
+    page.wait_for_function("(sel) => document.querySelectorAll(sel).length === 1", arg=LOG)
+    assert "LQR road-holding" in str(page.text_content(LOG))
