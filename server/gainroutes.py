@@ -65,13 +65,13 @@ def active_gains(run: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def delay_of(rig: Any, run: dict[str, Any], live: bool) -> int:
-    """The actuation delay [periods] the gate judges this run's gains with."""
+def delay_of(rig_ticks: int, measured_ticks: int | None, run: dict[str, Any]) -> int:
+    """The actuation delay [periods] the gate judges this run's gains with: the rig's least
+    (Rig.delay_ticks: 0 on the simulator, 1 on a network rig), the one the live run measured,
+    the one a stored run's `link` event recorded; the largest, at most MAX_DELAY_TICKS."""
     from sim.gate import MAX_DELAY_TICKS
 
-    delay = int(rig.delay_ticks)
-    if live and rig.live is not None:
-        delay = max(delay, rig.live.delay_ticks or 0)
+    delay = max(rig_ticks, measured_ticks or 0)
     for ev in run.get("events") or []:
         if ev.get("kind") == "link" and isinstance(ev.get("delay_ticks"), int):
             delay = max(delay, ev["delay_ticks"])
@@ -113,7 +113,8 @@ def gain_limits_route(run_id: int, request: Request, rig: RigDep) -> Response:
     gains = active_gains(run)
     if live:
         gains.update(rig.live_gains)
-    delay = delay_of(rig, run, live)
+    measured = rig.live.delay_ticks if live and rig.live is not None else None
+    delay = delay_of(rig.delay_ticks, measured, run)
     key = (run_id, repr(sorted(gains.items())), delay)
     state = request.app.state
     with _SETUP:

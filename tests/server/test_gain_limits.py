@@ -12,6 +12,7 @@ from fastapi.testclient import TestClient
 from rig_runs import wait_end, wait_status
 
 from server.app import create_app
+from server.gainroutes import active_gains, delay_of
 from server.settings import Settings
 from sim.gainrange import stable_interval
 from sim.params import RigConfig
@@ -136,3 +137,31 @@ def test_unknown_runs_are_404_and_a_bad_id_422(client: TestClient) -> None:
     r = client.get("/api/runs/abc/gain-limits")
     assert r.status_code == 422
     assert r.json()["detail"][0]["loc"] == ["path", "run_id"]
+
+
+def test_the_active_gains_are_the_last_event_of_each_loop() -> None:
+    run = {"events": [
+        {"kind": "gain_change", "index": 5, "loop": "force_pid",
+         "gains": {"kp": 0.5, "ki": 40.0, "kd": 0.0, "derivative_filter_hz": 100.0}},
+        {"kind": "gain_change", "index": 9, "loop": "lqr", "gains": {"K": [1, 2, 3, 4]}},
+        {"kind": "gain_change", "index": 12, "loop": "force_pid",
+         "gains": {"kp": 0.6, "ki": 30.0, "kd": 0.001, "derivative_filter_hz": 80.0}},
+        {"kind": "stopped", "index": 20, "error": None}]}
+    assert active_gains(run) == {"force_pid": PidGains(0.6, 30.0, 0.001, 80.0),
+                                 "lqr_K": [1.0, 2.0, 3.0, 4.0]}
+    sky = {"events": [{"kind": "gain_change", "index": 3, "loop": "skyhook",
+                       "gains": {"c_sky_Nspm": 900.0}}]}
+    assert active_gains(sky) == {"skyhook_c_sky_Nspm": 900.0}
+    assert active_gains({"events": []}) == {}
+
+
+def test_the_delay_is_the_gates() -> None:
+    """The simulator 0; a network rig at least 1, the live run's measured delay, a stored
+    run's link event; capped at the model's longest."""
+    assert delay_of(0, None, {"events": []}) == 0
+    assert delay_of(1, None, {"events": []}) == 1
+    assert delay_of(1, 3, {"events": []}) == 3
+    link = {"events": [{"kind": "link", "index": 100, "delay_ticks": 4}]}
+    assert delay_of(1, None, link) == 4
+    assert delay_of(1, 7, link) == 7
+    assert delay_of(1, 10**6, {"events": []}) == 200
