@@ -295,3 +295,45 @@ def test_the_lqr_weight_set_is_pending_until_apply(follow: Callable[..., Live]) 
     assert page.text_content("[data-testid=lqr-weights-state]") == "active road-holding"
     page.wait_for_function("(sel) => document.querySelectorAll(sel).length === 1", arg=LOG)
     assert "LQR road-holding" in str(page.text_content(LOG))
+
+
+STEPS_JS = """async () => {
+  const m = await import('./js/gainfield.js');
+  const s = (v, up, big, max) => {
+    const r = m.stepValue(v, up, big, max);
+    return [r.value, r.clamped];
+  };
+  return {
+    up: s(0.4, true, false, 1.7), down: s(0.44, false, false, 1.7),
+    shiftUp: s(0.4, true, true, 1.7),
+    shiftDown: s(0.4, false, true, 1.7), capped: s(1.5, true, false, 1.7),
+    aboveCap: s(5, false, false, 1.7), zero: s(0, true, false, 1.7),
+    zeroUnbounded: s(0, true, false, null), zeroDown: s(0, false, false, 1.7),
+    unbounded: s(2e5, true, true, null),
+    parse: ['0.55', ' 1e-4 ', '0,5', '', 'abc', '0x10', '-1', '1.2.3', '.5'].map(m.parseGain),
+    roundDown: [m.roundDown(1.53), m.roundDown(0.00057529), m.roundDown(1.5999999)],
+  };
+}"""
+
+
+def test_the_steps_on_hand_values(open_page: OpenPage, server: Server) -> None:
+    """gainfield.js's arrow steps and parsing in the page: ×1.1 and ÷1.1, Shift ×2 and ÷2,
+    stopped at 0.9 × stable_max (1.7 → 1.53), from 0 to 1 % of stable_max or 1e-4, the
+    cap's value rounded down to 4 digits."""
+    tab = open_page()
+    tab.page.goto(server.url + "/")
+    got = tab.page.evaluate(STEPS_JS)
+    assert got["up"] == [0.44, False]
+    assert got["down"] == [0.4, False]
+    assert got["shiftUp"] == [0.8, False]
+    assert got["shiftDown"] == [0.2, False]
+    assert got["capped"] == [1.53, True]
+    assert got["aboveCap"] == [1.53, True]  # a typed value above the cap steps down to it
+    assert got["zero"] == [0.017, False]
+    assert got["zeroUnbounded"] == [1e-4, False]
+    assert got["zeroDown"] == [0, False]
+    assert got["unbounded"] == [4e5, False]
+    assert got["parse"] == [0.55, 1e-4, 0.5, None, None, None, None, None, 0.5]
+    assert got["roundDown"] == [1.53, 0.0005752, 1.599]
+    tab.page.context.close()
+    assert tab.errors == []
