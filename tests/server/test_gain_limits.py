@@ -1,14 +1,18 @@
 """GET /api/runs/{run_id}/gain-limits through the real app (FastAPI's TestClient, its loop
 process and analysis pool): a live force-loop run before and after a gain change, a stored
-run after its run ended, a position run, a skyhook run, a passive run, unknown ids."""
+run after its run ended, a position run, a skyhook run, a passive run, unknown ids; and a
+real server driving a virtual agent (a network rig): the range at the gate's delay."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from live_agent import Agent
+from live_server import Server
 from rig_runs import wait_end, wait_status
 
 from server.app import create_app
@@ -165,3 +169,36 @@ def test_the_delay_is_the_gates() -> None:
     assert delay_of(1, None, link) == 4
     assert delay_of(1, 7, link) == 7
     assert delay_of(1, 10**6, {"events": []}) == 200
+
+
+@pytest.mark.slow
+def test_on_a_network_rig_the_range_is_at_the_gates_delay(tmp_path: Path) -> None:
+    agent = Agent()
+    agent.start()
+    server = Server(tmp_path / "data", rig=agent.url, rig_key=agent.key_file)
+    try:
+        server.start()
+        scenario = {**preset("bump-lqr-actuator"), "duration_s": LONG}
+        r = server.post("/api/runs", json={"scenario": scenario})
+        assert r.status_code == 201, r.text
+        run_id = int(r.json()["id"])
+        try:
+            wait_status(server, run_id, {"running"})
+            r = server.get(f"/api/runs/{run_id}/gain-limits")
+            assert r.status_code == 200, r.text
+            doc = r.json()
+            record = server.get(f"/api/runs/{run_id}").json()
+        finally:
+            server.post(f"/api/runs/{run_id}/stop")
+        delay = doc["delay_ticks"]
+        assert delay >= 1  # at least one period late, as the gate judges a live change
+        sc = scenario_from_mapping(record["scenario"])
+        kp = doc["gains"]["kp"]
+        assert (kp["stable_min"], kp["stable_max"]) == stable_interval(
+            sc, RIG, "force_pid", "kp", delay_ticks=delay)
+        on_the_simulator = stable_interval(sc, RIG, "force_pid", "kp")
+        assert on_the_simulator is not None and on_the_simulator[1] is not None
+        assert kp["stable_max"] < on_the_simulator[1]  # the delay costs margin
+    finally:
+        server.stop()
+        agent.stop()
