@@ -13,7 +13,7 @@ active value outwards: on the points g_j = g_active + (edge − g_active)·2^(j 
 j = 0 … 60, which double their distance each step, the first unstable one brackets the edge,
 then sim.gate.stability_limit bisects the bracket to a relative 2^-14 of its width; the
 edge given is the stable side, so hi is stable and hi·(1 + 2^-13) is not (an unstable band
-narrower than the grid's step would be missed; the loops here have none). An upper edge
+narrower than the grid's step would be missed). An upper edge
 that is the gain's bound (sim.pid.GAIN_LIMIT = 1e6, sim.controller.SKYHOOK_LIMIT_NSPM = 1e5)
 and still stable is None: no instability within the bounds. With the active value itself
 unstable (a scenario started with unstable gains), the interval is the one around the stable
