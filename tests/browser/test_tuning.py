@@ -81,10 +81,19 @@ class Live:
         return int(self.page.locator(LOG).count())
 
     def shoot(self, name: str) -> None:
+        """The box at each size; where it is taller than the window, the window as the
+        operator sees it, scrolled to the box's last message (an element's picture would
+        be cut at the window's edge)."""
         for w, h in SIZES:
             self.page.set_viewport_size({"width": w, "height": h})
             self.page.wait_for_timeout(150)
-            self.page.locator(BOX).screenshot(path=str(self.shots / f"tuning-{name}-{w}x{h}.png"))
+            path = str(self.shots / f"tuning-{name}-{w}x{h}.png")
+            box = self.page.locator(BOX).bounding_box()
+            if box is not None and box["height"] <= h - 60:
+                self.page.locator(BOX).screenshot(path=path)
+            else:
+                self.page.locator("[data-testid=tune-apply]").scroll_into_view_if_needed()
+                self.page.screenshot(path=path)
         self.page.set_viewport_size({"width": SIZES[0][0], "height": SIZES[0][1]})
 
     def stop(self) -> None:
