@@ -1,5 +1,6 @@
 """Runs on disk (docs/storage.md): one SQLite database, ``runs.sqlite``, in the data folder;
-its tables and versions are server.storeschema's, its reads server.storereads'.
+its tables and versions are server.storeschema's, its reads server.storereads', the
+operator's edits (name, notes, delete) server.storeedits'.
 
 Every call that writes is one transaction, committed and synced before it returns (WAL,
 synchronous=FULL); on opening, every run left "queued" or "running" becomes "interrupted",
@@ -29,8 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from server import storereads, tracecsv
+from server import storeedits, storereads, tracecsv
 from server.runstatus import END_STATUSES, INTERRUPTED_ERROR, Pace, RunStatus
+from server.storeedits import RunIsLiveError, UnknownRunError
+from server.storereads import casefold, run_filter
 from server.storeschema import (
     DATABASE,
     LOCK_FILE,
@@ -41,11 +44,13 @@ from server.storeschema import (
     prepare,
     recover,
 )
-from server.storevalues import is_integer, is_real, now_iso, to_json
+from server.storevalues import controller_of, gains_of, is_integer, is_real, now_iso, to_json
+from sim.errors import ParameterError
 from sim.scenario import Scenario
 
 __all__ = ["DATABASE", "END_STATUSES", "INTERRUPTED", "LOCK_FILE", "PACES", "PROBE_FILE",
-           "SCHEMA_VERSION", "STATUSES", "Store", "StoreBusyError", "UnknownRunError"]
+           "SCHEMA_VERSION", "STATUSES", "RunIsLiveError", "Store", "StoreBusyError",
+           "UnknownRunError"]
 
 PROBE_FILE = "probe.tmp"
 """Written and removed by Store.probe."""
@@ -56,14 +61,6 @@ BUSY_TIMEOUT_S = 10.0
 """How long a statement waits for another process's write lock before failing."""
 IDLE_READERS = 8
 """Read connections kept open for reuse; more may be open while many threads read."""
-
-
-class UnknownRunError(LookupError):
-    """A write named a run id that is not in the store."""
-
-    def __init__(self, run_id: int) -> None:
-        super().__init__(f"no run with id {run_id}")
-        self.run_id = run_id
 
 
 class Store:
@@ -107,6 +104,7 @@ class Store:
         )
         db.execute("PRAGMA synchronous = FULL")
         db.execute("PRAGMA foreign_keys = ON")
+        db.create_function("casefold", 1, casefold, deterministic=True)  # the name filter
         return db
 
     @contextlib.contextmanager
@@ -252,9 +250,10 @@ class Store:
         with self._write() as db:
             cursor = db.execute(
                 "INSERT INTO runs (name, status, created_at, scenario, parameters, columns, "
-                "rate_hz, pace) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                "rate_hz, pace, controller, gains) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (name, RunStatus.QUEUED, now_iso(), to_json(scenario), to_json(parameters),
-                 to_json(columns), float(rate_hz), pace),
+                 to_json(columns), float(rate_hz), pace, controller_of(scenario),
+                 to_json(gains_of(scenario))),
             )  # fmt: skip
             run_id = cursor.lastrowid
         if run_id is None:  # cannot happen: an INSERT into a rowid table sets it
@@ -366,13 +365,25 @@ class Store:
                 (stored + n, (stored + n - 1) / rate_hz, run_id),
             )
 
-    @staticmethod
-    def _status(db: sqlite3.Connection, run_id: int) -> str:
-        found = db.execute("SELECT status FROM runs WHERE id = ?", (run_id,)).fetchone()
-        if found is None:
-            raise UnknownRunError(run_id)
-        status: str = found[0]
-        return status
+    _status = staticmethod(storeedits.status_of)
+
+    def annotate(self, run_id: int, name: str | None = None, notes: str | None = None) -> None:
+        """A new name (1 to 200 characters) and/or notes (up to 10000) for any run, also a
+        live one (server.storeedits; ParameterError naming the field)."""
+        with self._write() as db:
+            storeedits.annotate(db, run_id, name, notes)
+
+    def rename(self, run_id: int, name: str) -> None:
+        self.annotate(run_id, name=name)
+
+    def set_notes(self, run_id: int, notes: str) -> None:
+        self.annotate(run_id, notes=notes)
+
+    def delete_run(self, run_id: int) -> None:
+        """Delete an ended run with its events and samples; RunIsLiveError while it is queued
+        or running, UnknownRunError for an unknown id."""
+        with self._write() as db:
+            storeedits.delete_run(db, run_id)
 
     # --- reads ---------------------------------------------------------------------------
 
@@ -382,13 +393,31 @@ class Store:
         with self._read() as db:
             return storereads.get_run(db, run_id)
 
-    def list_runs(self, limit: int = 200) -> list[dict[str, Any]]:
-        """Up to ``limit`` runs, newest first: id, name, status, created_at, duration_s,
-        metrics."""
+    def list_runs(self, limit: int = 200, offset: int = 0, name: str | None = None,
+                  status: str | None = None, controller: str | None = None,
+                  since: str | None = None, until: str | None = None) -> list[dict[str, Any]]:
+        """Up to ``limit`` runs matching the filters, newest first, after skipping ``offset``:
+        id, name, status, created_at, duration_s, metrics, notes, controller, gains.
+
+        Filters (None: any): name a case-insensitive substring; status one of STATUSES;
+        controller a kind (sim.controller.CONTROLLER_KINDS); created since ≤ t < until, ISO
+        8601 dates or date-times (UTC without a zone). A bad one is a ParameterError naming
+        it."""
         if not is_integer(limit) or limit < 1:
             raise ValueError(f"limit must be an integer >= 1, got {limit!r}")
+        if not is_integer(offset) or offset < 0:
+            raise ParameterError("offset", f"must be an integer >= 0, got {offset!r}")
+        where = run_filter(name, status, controller, since, until)
         with self._read() as db:
-            return storereads.list_runs(db, limit)
+            return storereads.list_runs(db, limit, offset, where)
+
+    def count_runs(self, name: str | None = None, status: str | None = None,
+                   controller: str | None = None, since: str | None = None,
+                   until: str | None = None) -> int:
+        """How many runs match the filters of list_runs."""
+        where = run_filter(name, status, controller, since, until)
+        with self._read() as db:
+            return storereads.count_runs(db, where)
 
     def sample_count(self, run_id: int) -> int:
         """Rows stored for the run so far; 0 for an unknown run."""
@@ -416,3 +445,4 @@ class Store:
         if shape is None:
             return iter(())
         return storereads.csv_pieces(self._read, run_id, shape[0], shape[1], int(chunk_rows))
+

@@ -1,6 +1,14 @@
 """Reads of the run store (server.store), each on a connection inside one read transaction
-(one snapshot): a run with its events, the list of runs, the samples, and the trace as CSV
-pieces (server.tracecsv) read a few stored chunks at a time."""
+(one snapshot): a run with its events, the list of runs (a page of them, filtered, and how
+many match), the samples, and the trace as CSV pieces (server.tracecsv) read a few stored
+chunks at a time.
+
+The list's filters (RunFilter) are ANDed: `name` a case-insensitive substring of the name
+(Unicode case folding, the SQL function casefold that Store registers on its connections),
+`status` and `controller` exact, `since` ≤ created_at < `until` (ISO 8601 UTC text in the
+store's format, server.storevalues.iso_utc). Status, controller and created_at are indexed
+(server.storeschema); a name is matched by scanning, which a few thousand runs do in
+milliseconds."""
 
 from __future__ import annotations
 
@@ -8,18 +16,54 @@ import contextlib
 import json
 import sqlite3
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from server import tracecsv
-from server.storevalues import blocks
+from server.storeschema import STATUSES
+from server.storevalues import blocks, iso_utc
+from sim.controller import CONTROLLER_KINDS
+from sim.errors import ParameterError
 
 RUN_FIELDS = (
     "id, name, status, error, created_at, started_at, ended_at, n_samples, duration_s, "
-    "scenario, parameters, metrics, columns, rate_hz, pace"
+    "scenario, parameters, metrics, columns, rate_hz, pace, notes, controller, gains"
 )
-LIST_FIELDS = "id, name, status, created_at, duration_s, metrics"
+LIST_FIELDS = "id, name, status, created_at, duration_s, metrics, notes, controller, gains"
+JSON_FIELDS = ("scenario", "parameters", "metrics", "columns", "gains")
+
+
+@dataclass(frozen=True)
+class RunFilter:
+    """Which runs a list shows (module docstring); None: any."""
+
+    name: str | None = None
+    status: str | None = None
+    controller: str | None = None
+    since: str | None = None
+    until: str | None = None
+
+    def where(self) -> tuple[str, tuple[Any, ...]]:
+        """The SQL condition ("" for none) and its parameters."""
+        terms: list[str] = []
+        values: list[Any] = []
+        if self.name:
+            terms.append("instr(casefold(name), ?) > 0")
+            values.append(self.name.casefold())
+        for column in ("status", "controller"):
+            value = getattr(self, column)
+            if value is not None:
+                terms.append(f"{column} = ?")
+                values.append(value)
+        if self.since is not None:
+            terms.append("created_at >= ?")
+            values.append(self.since)
+        if self.until is not None:
+            terms.append("created_at < ?")
+            values.append(self.until)
+        return (" WHERE " + " AND ".join(terms) if terms else ""), tuple(values)
 
 Reader = Callable[[], contextlib.AbstractContextManager[sqlite3.Connection]]
 """Opens one read transaction (Store._read)."""
@@ -34,11 +78,7 @@ def get_run(db: sqlite3.Connection, run_id: int) -> dict[str, Any] | None:
         'SELECT "index", t, kind, data FROM events WHERE run_id = ? ORDER BY seq',
         (run_id,),
     ).fetchall()
-    names = [name.strip() for name in RUN_FIELDS.split(",")]
-    run = dict(zip(names, row, strict=True))
-    for field in ("scenario", "parameters", "metrics", "columns"):
-        if run[field] is not None:
-            run[field] = json.loads(run[field])
+    run = _record(RUN_FIELDS, row)
     run["events"] = [
         {"index": index, "t": t, "kind": kind, **json.loads(data)}
         for index, t, kind, data in events
@@ -46,22 +86,32 @@ def get_run(db: sqlite3.Connection, run_id: int) -> dict[str, Any] | None:
     return run
 
 
-def list_runs(db: sqlite3.Connection, limit: int) -> list[dict[str, Any]]:
-    """Up to `limit` runs, newest first (Store.list_runs)."""
+def _record(fields: str, row: tuple[Any, ...]) -> dict[str, Any]:
+    """A stored row as a mapping of its fields, the JSON ones decoded."""
+    names = [name.strip() for name in fields.split(",")]
+    run = dict(zip(names, row, strict=True))
+    for field in JSON_FIELDS:
+        if run.get(field) is not None:
+            run[field] = json.loads(run[field])
+    return run
+
+
+def list_runs(db: sqlite3.Connection, limit: int, offset: int = 0,
+              where: RunFilter = RunFilter()) -> list[dict[str, Any]]:
+    """Up to `limit` runs matching `where`, newest first, the first `offset` of them
+    skipped (Store.list_runs)."""
+    condition, values = where.where()
     rows = db.execute(
-        f"SELECT {LIST_FIELDS} FROM runs ORDER BY id DESC LIMIT ?", (int(limit),)
+        f"SELECT {LIST_FIELDS} FROM runs{condition} ORDER BY id DESC LIMIT ? OFFSET ?",
+        (*values, int(limit), int(offset)),
     ).fetchall()
-    return [
-        {
-            "id": run_id,
-            "name": name,
-            "status": status,
-            "created_at": created_at,
-            "duration_s": duration_s,
-            "metrics": None if metrics is None else json.loads(metrics),
-        }
-        for run_id, name, status, created_at, duration_s, metrics in rows
-    ]
+    return [_record(LIST_FIELDS, row) for row in rows]
+
+
+def count_runs(db: sqlite3.Connection, where: RunFilter = RunFilter()) -> int:
+    """How many runs match `where` (Store.count_runs)."""
+    condition, values = where.where()
+    return int(db.execute(f"SELECT COUNT(*) FROM runs{condition}", values).fetchone()[0])
 
 
 def sample_count(db: sqlite3.Connection, run_id: int) -> int:
@@ -114,3 +164,30 @@ def csv_pieces(read: Reader, run_id: int, stored: int, columns: list[str],
             raise RuntimeError(f"run {run_id}: the samples from index {at} are missing")
         at = found[-1][0] + len(found[-1][1])
         yield tracecsv.format_rows(np.concatenate([b for _, b in found]))
+
+
+def casefold(text: str | None) -> str | None:
+    """SQL casefold(text): Unicode case folding, for the name filter."""
+    return text.casefold() if isinstance(text, str) else text
+
+
+def run_filter(name: str | None, status: str | None, controller: str | None,
+            since: str | None, until: str | None) -> RunFilter:
+    """The list's filters, checked (ParameterError naming the field)."""
+    if name is not None and not isinstance(name, str):
+        raise ParameterError("name", f"must be text, got {type(name).__name__}")
+    if status is not None and status not in STATUSES:
+        raise ParameterError("status", f"must be one of {', '.join(STATUSES)}, got {status!r}")
+    if controller is not None and controller not in CONTROLLER_KINDS:
+        raise ParameterError("controller", f"must be one of {', '.join(CONTROLLER_KINDS)}, "
+                             f"got {controller!r}")
+    times: dict[str, str | None] = {"since": since, "until": until}
+    for field, value in times.items():
+        if value is not None:
+            try:
+                times[field] = iso_utc(value)
+            except ValueError:
+                raise ParameterError(field, "must be an ISO 8601 date or date-time, e.g. "
+                                     "2026-12-17 or 2026-12-17T09:30:00Z (UTC without a "
+                                     f"zone), got {value!r:.60}") from None
+    return RunFilter(name or None, status, controller, times["since"], times["until"])

@@ -210,7 +210,8 @@ def test_list_newest_first(store: Store) -> None:
     store.finish(ids[1], "finished", {"rms_acc_s": 2.0})
     runs = store.list_runs()
     assert [r["id"] for r in runs] == ids[::-1]
-    assert set(runs[0]) == {"id", "name", "status", "created_at", "duration_s", "metrics"}
+    assert set(runs[0]) == {"id", "name", "status", "created_at", "duration_s", "metrics",
+                            "notes", "controller", "gains"}
     second = runs[-2]
     assert second["name"] == "run-1" and second["status"] == "finished"
     assert second["duration_s"] == 2.0 and second["metrics"] == {"rms_acc_s": 2.0}
