@@ -111,6 +111,13 @@ class ControlLoop:
         """Whether `estop()` was called: the actuator is at zero from that tick on."""
         return bool(self._mem[k.MEM_ESTOP])
 
+    def time_of(self, tick: int) -> float:
+        """t_k = k / f of tick k, in s, as the trace and the events record it: the division,
+        not k·T, so that t_k is the float nearest k / f (3 / 1000 → 0.003, where 3·0.001 gives
+        0.0030000000000000001; docs/physics.md §17). The physics runs on k·T, at most an ulp
+        away."""
+        return tick / self.scenario.control_rate_hz
+
     @property
     def airborne_s(self) -> float:
         return float(self._mem[k.MEM_AIRBORNE])
@@ -143,7 +150,7 @@ class ControlLoop:
     def estop(self) -> int:
         """Actuator to zero from the next tick on (the run may go on, passively)."""
         self._mem[k.MEM_ESTOP] = 1.0
-        self.events.append({"kind": "estop", "index": self.tick, "t": self.tick * self.period})
+        self.events.append({"kind": "estop", "index": self.tick, "t": self.time_of(self.tick)})
         return self.tick
 
     def set_force_pid(self, gains: PidGains) -> int:
@@ -181,5 +188,5 @@ class ControlLoop:
 
     def _gain_event(self, loop: str, gains: dict[str, Any]) -> int:
         self.events.append({"kind": "gain_change", "index": self.tick,
-                            "t": self.tick * self.period, "loop": loop, "gains": gains})
+                            "t": self.time_of(self.tick), "loop": loop, "gains": gains})
         return self.tick

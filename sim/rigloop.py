@@ -178,6 +178,7 @@ class MeasuredLoop(ControlLoop):
             self._position_gains, self._position_pid, self._filt_coef, self._filt_state,
             self._estimator, self._x_hat, self._mem, self._held, not stale, self._nonlinear,
             row)
+        row[0] = self.time_of(self.tick)  # k / f, not the kernel's k·T
         row[_STALE] = 1.0 if stale else 0.0
         row[_STALE + 1:] = truth if truth is not None else math.nan
         self.duty = float(row[15])
@@ -197,5 +198,5 @@ class MeasuredLoop(ControlLoop):
         self.failure = reason
         self.duty = 0.0
         self.driver_enabled = False
-        self.events.append({"kind": "trip", "index": self.tick, "t": self.tick * self.period,
+        self.events.append({"kind": "trip", "index": self.tick, "t": self.time_of(self.tick),
                             "limit": limit, "reason": reason, **details})

@@ -130,13 +130,14 @@ class Simulator(ControlLoop):
             self._position_gains, self._position_pid, self._filt_coef, self._filt_state,
             self._estimator, self._x_hat, self._x, self._mem, self._rng, self._gauss, out,
         )
-        self.tick += rows
+        out[:rows, 0] = np.arange(self.tick, self.tick + rows) / self.scenario.control_rate_hz
+        self.tick += rows  # t as time_of gives it, not the kernel's k·T
         if status == k.STATUS_TRIPPED:
             self._record_trip(out[rows - 1])
         elif status == k.STATUS_DIVERGED:
             self.status = "diverged"
             code = int(self._mem[k.MEM_TRIP])
-            t = (self.tick - 1) * self.period
+            t = self.time_of(self.tick - 1)
             self._divergence = DivergenceError(t, self.tick - 1, DIVERGENCE_REASONS[code])
         elif self.tick >= self.ticks:
             self.status = "finished"

@@ -81,3 +81,28 @@ def test_write_refuses_rows_that_do_not_match_the_header() -> None:
         tracecsv.write_trace_csv(io.StringIO(), np.zeros((4, len(COLUMNS) - 1)))
     with pytest.raises(ValueError, match="chunk_rows"):
         tracecsv.write_trace_csv(io.StringIO(), np.zeros((4, len(COLUMNS))), chunk_rows=0)
+
+
+def _t_cells(text: str) -> list[str]:
+    return [line.split(",", 1)[0] for line in text.split("\n")[1:-1]]
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 333.0])
+def test_t_is_k_over_the_rate_without_float_noise(rate_hz: float) -> None:
+    """t of tick k is the float nearest k / f, written as its shortest text: at 1 kHz never
+    more than 3 decimals (k·0.001 gives 0.009000000000000001 for k = 9, 13, 18, …)."""
+    from sim.presets import preset
+    from sim.scenario import scenario_from_mapping
+    from sim.simulator import Simulator
+
+    values = {**preset("bump-lqr-actuator"), "duration_s": 4.0, "control_rate_hz": rate_hz}
+    trace = Simulator(scenario_from_mapping(values)).run()
+    out = io.StringIO()
+    tracecsv.write_trace_csv(out, trace.data)
+    cells = _t_cells(out.getvalue())
+    assert len(cells) == trace.data.shape[0] == int(4.0 * rate_hz) + 1
+    assert [float(c) for c in cells] == [k / rate_hz for k in range(len(cells))]
+    if rate_hz == 1000.0:
+        assert all(len(c.partition(".")[2]) <= 3 for c in cells), [
+            c for c in cells if len(c.partition(".")[2]) > 3][:5]
+        assert cells[9] == "0.009" and cells[300] == "0.3" and cells[-1] == "4.0"

@@ -121,7 +121,7 @@ def test_closed_loop_follows_the_simulator(name: str) -> None:
     trace = in_process(name)
     assert loop.status == "finished" and not loop.events
     assert len(rows) == s.ticks == len(trace.data)
-    np.testing.assert_array_equal(rows[:, COL["t"]], np.arange(s.ticks) * s.period_s)
+    np.testing.assert_array_equal(rows[:, COL["t"]], np.arange(s.ticks) / s.control_rate_hz)
     assert loop.stale_ticks == 0 and np.all(rows[:, COL["stale"]] == 0.0)
     z = trace.column("zsusp")
     peak = np.abs(z).max()
@@ -225,7 +225,7 @@ def test_no_sample_holds_the_last_one_and_marks_the_row_stale() -> None:
         row = loop.step_measured(None)
         np.testing.assert_array_equal(measured(row), second)
         assert row[COL["stale"]] == 1.0 and loop.stale_ticks == n
-    assert row[COL["t"]] == 3 * loop.period  # the clock goes on
+    assert row[COL["t"]] == loop.time_of(3) == 0.003  # the clock goes on
     assert loop.tick == 4
 
 
@@ -266,7 +266,7 @@ def test_travel_beyond_the_limit_trips(zsusp: float) -> None:
     assert trip is not None
     assert trip["limit"] == "suspension_travel_limit_m" and trip["value"] == zsusp
     assert trip["bound"] == RIG.limits.suspension_travel_limit_m
-    assert trip["index"] == 16 and trip["t"] == 16 * loop.period
+    assert trip["index"] == 16 and trip["t"] == 0.016
     assert loop.events == [{"kind": "trip", **trip}]
     assert len(loop.step_measured(AT_REST)) == 0  # the run is over
     assert loop.duty == 0.0 and not loop.driver_enabled
@@ -291,7 +291,7 @@ def test_fail_ends_the_run_with_a_watchdog_trip() -> None:
     loop.fail(reason)
     assert loop.status == "failed" and loop.done and loop.failure == reason
     assert loop.duty == 0.0 and not loop.driver_enabled
-    assert loop.events == [{"kind": "trip", "index": 15, "t": 15 * loop.period,
+    assert loop.events == [{"kind": "trip", "index": 15, "t": 0.015,
                             "limit": "rig_watchdog", "reason": reason}]
     assert len(loop.step_measured(AT_REST)) == 0
 
@@ -300,5 +300,5 @@ def test_finishes_after_the_last_tick() -> None:
     loop = MeasuredLoop(scenario(duration_s=0.01), RIG)
     rows = [loop.step_measured(AT_REST) for _ in range(loop.ticks)]
     assert loop.ticks == 11 and loop.status == "finished"
-    assert [r[COL["t"]] for r in rows] == [k * loop.period for k in range(11)]
+    assert [r[COL["t"]] for r in rows] == [k / 1000 for k in range(11)]
     assert len(loop.step_measured(AT_REST)) == 0
