@@ -114,10 +114,24 @@ def start_run(body: RunRequest, rig: RigDep) -> dict[str, Any]:
     return rig.start_run(scenario, body.pace)
 
 
-@router.get("/runs", summary="runs, newest first")
-def list_runs(rig: RigDep, limit: Annotated[int, Query(ge=1, le=10000)] = 200
-              ) -> list[dict[str, Any]]:
-    return rig.list_runs(limit=limit)
+TextQuery = Annotated[str | None, Query(max_length=200)]
+
+
+@router.get("/runs", summary="runs, newest first: a page of those matching the filters; "
+            "X-Total-Count says how many match")
+def list_runs(rig: RigDep, response: Response,
+              limit: Annotated[int, Query(ge=1, le=1000)] = 200,
+              offset: Annotated[int, Query(ge=0, le=MAX_RUN_ID)] = 0,
+              name: TextQuery = None, status: TextQuery = None, controller: TextQuery = None,
+              since: TextQuery = None, until: TextQuery = None) -> list[dict[str, Any]]:
+    """Filters (server.store.Store.list_runs): name a case-insensitive substring, status and
+    controller exact, since <= created_at < until; a bad one is a 422 naming it."""
+    filters = {"name": name or None, "status": status or None,
+               "controller": controller or None, "since": since or None,
+               "until": until or None}
+    total = rig.store.count_runs(**filters)
+    response.headers["X-Total-Count"] = str(total)
+    return rig.list_runs(limit=limit, offset=offset, **filters)
 
 
 def run_or_404(rig: Rig, run_id: int) -> dict[str, Any]:

@@ -83,6 +83,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(api.open_router)
     app.include_router(api.router)
+    from server import runroutes  # the run-management routes, docs/api.md §Runs
+    app.include_router(runroutes.router)
     app.include_router(stream.router)
     frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)

@@ -277,8 +277,9 @@ class Rig:
             _overlay(run, self.recorder.ended(run_id))
         return run
 
-    def list_runs(self, limit: int) -> list[dict[str, Any]]:
-        runs = self.store.list_runs(limit=limit)
+    def list_runs(self, limit: int, offset: int = 0, **filters: Any) -> list[dict[str, Any]]:
+        """A page of the stored runs (Store.list_runs: offset, filters), ends overlaid."""
+        runs = self.store.list_runs(limit=limit, offset=offset, **filters)
         for run in runs:
             _overlay(run, self.recorder.ended(run["id"]))
         return runs
