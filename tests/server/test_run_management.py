@@ -57,7 +57,9 @@ def delete(server: Server, path: str) -> httpx.Response:
 
 
 def _all_pages(server: Server, size: int, **filters: Any) -> tuple[list[list[int]], set[int]]:
-    pages, totals, offset = [], set(), 0
+    pages: list[list[int]] = []
+    totals: set[int] = set()
+    offset = 0
     while True:
         r = server.get("/api/runs", params={"limit": size, "offset": offset, **filters})
         assert r.status_code == 200, r.text
