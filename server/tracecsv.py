@@ -7,7 +7,11 @@ byte-identical for the same run.
 
 Each value is the shortest text that reads back as the same float64 (Python's ``repr``):
 exact, with NaN as ``nan`` and infinities as ``inf``/``-inf`` (numpy.loadtxt and
-float() read them). Rows are formatted ``chunk_rows`` at a time, so a long run's CSV never
+float() read them). The t column is the simulator's t_k = k / f (sim.controlloop
+ControlLoop.time_of): "0.009", not 9·0.001's "0.009000000000000001"; the store keeps the
+rows as float64, so the server writes the very same text. What the CSV does not say (units,
+meanings, scenario, events) is in its JSON sidecar, server/runroutes.py.
+Rows are formatted ``chunk_rows`` at a time, so a long run's CSV never
 sits in memory as text.
 """
 

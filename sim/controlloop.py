@@ -113,8 +113,8 @@ class ControlLoop:
 
     def time_of(self, tick: int) -> float:
         """t_k = k / f of tick k, in s, as the trace and the events record it: the division,
-        not k·T, so that t_k is the float nearest k / f (3 / 1000 → 0.003, where 3·0.001 gives
-        0.0030000000000000001; docs/physics.md §17). The physics runs on k·T, at most an ulp
+        not k·T, so that t_k is the float nearest k / f (9 / 1000 → 0.009, where 9·0.001 gives
+        0.009000000000000001; docs/physics.md §17). The physics runs on k·T, at most an ulp
         away."""
         return tick / self.scenario.control_rate_hz
 
