@@ -11,6 +11,7 @@ import { overlayPlot } from "./plots.js";
 import { csvUrl, listRuns, metadataUrl } from "./runapi.js";
 import { RunEditor } from "./runedit.js";
 import { RunFilters } from "./runfilters.js";
+
 /** Key metrics of the table: [metric, scale for display]. */
 const KEY_METRICS = [["rms_acc_s", 1], ["rms_acc_s_wk", 1], ["peak_zsusp", 1000], ["rms_f_tire_rel", 1], ["peak_f_act", 1]];
 
@@ -49,7 +50,8 @@ function loopText(gains) {
 
 /** The row's gains summary {loop: gains} as "force_pid: kp 0.4 … · lqr: ride-moderate"; "–" for none. */
 export function gainsText(gains) {
-  const loops = Object.entries(gains ?? {});
+  // the controller's own first, then the force loop under it
+  const loops = Object.entries(gains ?? {}).sort(([a], [b]) => (a === "force_pid") - (b === "force_pid"));
   if (loops.length === 0) return "–";
   return loops.map(([loop, g]) => `${loop}: ${loopText(g)}`).join(" · ");
 }
@@ -157,7 +159,7 @@ export class RunList {
       el("td", { text: localTime(r.created_at) }),
       el("td", { class: "num", text: fmt(r.duration_s) }),
       el("td", { text: r.controller || "–" }),
-      el("td", { class: "run-gains", text: gains, title: gains }),
+      el("td", { class: "run-gains", text: gains, title: JSON.stringify(r.gains ?? {}) }),
       notesCell,
       ...KEY_METRICS.map(([k, s]) => el("td", { class: "num", text: m[k] === undefined || m[k] === null ? "–" : fmt(m[k] * s) })),
       el("td", { class: "run-actions" },
