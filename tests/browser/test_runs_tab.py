@@ -134,7 +134,47 @@ def test_filter_by_status_and_by_name(tab: Any, rig: Server, artifacts: Path) ->
     page.screenshot(path=str(artifacts / "runs-1280-filtered.png"))
     page.click("[data-testid=run-filter-clear]")
     wait_info(page, "runs 1–25 of 250")
+    # days, in the page's local time: every run was made today
+    today = page.evaluate("() => { const d = new Date(); return [d.getFullYear(), "
+                          "String(d.getMonth() + 1).padStart(2, '0'), "
+                          "String(d.getDate()).padStart(2, '0')].join('-'); }")
+    page.fill("[data-testid=run-filter-since]", today)
+    page.fill("[data-testid=run-filter-until]", today)
+    wait_info(page, "runs 1–25 of 250")
+    page.fill("[data-testid=run-filter-since]", "2999-01-01")
+    page.fill("[data-testid=run-filter-until]", "")
+    wait_info(page, "no runs match the filters")
+    assert page_ids(page) == [] and page.is_disabled("[data-testid=run-page-next]")
+    page.click("[data-testid=run-filter-clear]")
+    wait_info(page, "runs 1–25 of 250")
     no_errors(tab)
+
+
+def test_the_pure_helpers_of_the_runs_tab(browser: Any, rig: Server) -> None:
+    """runfilters.js and runs.js helpers, in a page whose time zone is Berlin (UTC+1 in
+    December): a day's start is 23:00 UTC the day before."""
+    context = browser.new_context(timezone_id="Europe/Berlin")
+    try:
+        page = context.new_page()
+        page.goto(rig.url + "/")
+        got = page.evaluate("""async () => {
+          const f = await import('/js/runfilters.js');
+          const r = await import('/js/runs.js');
+          return [f.localDayStart('2026-12-17'), f.localDayStart('2026-12-17', 1),
+                  f.localDayStart('2026-07-01'), f.localDayStart(''),
+                  f.pageInfo(25, 25, 250, false), f.pageInfo(200, 50, 250, true),
+                  f.pageInfo(0, 0, 0, false), f.pageInfo(0, 0, 0, true),
+                  r.gainsText({force_pid: {kp: 0.4, ki: 40, kd: 0, derivative_filter_hz: 100},
+                               lqr: {weights: 'ride-moderate'}}),
+                  r.gainsText({lqr: {K: [-1080.06, 158.9, 1145.7, -52.74]}}), r.gainsText({})];
+        }""")
+    finally:
+        context.close()
+    assert got == [
+        "2026-12-16T23:00:00.000Z", "2026-12-17T23:00:00.000Z", "2026-06-30T22:00:00.000Z", "",
+        "runs 26–50 of 250", "runs 201–250 of 250", "no runs", "no runs match the filters",
+        "lqr: ride-moderate · force_pid: kp 0.4 ki 40 kd 0 fd 100",
+        "lqr: K [-1080 158.9 1146 -52.74]", "–"]
 
 
 def test_rename_and_notes_persist(tab: Any, rig: Server, artifacts: Path) -> None:
