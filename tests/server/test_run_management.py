@@ -222,3 +222,38 @@ def test_a_live_run_is_renamed_but_not_deleted_and_its_metadata_tells_all(
     assert [float(c) for c in t_cells] == [k / 1000 for k in range(len(t_cells))]
     assert all(len(c.partition(".")[2]) <= 3 for c in t_cells)
     assert delete(server, f"/api/runs/{run_id}").status_code == 204  # ended: it may go now
+
+
+def test_the_new_routes_need_the_token_and_refuse_a_foreign_page(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    token = "a-token-of-16-chars"
+    run_id = _seed_one(tmp_path / "data")
+    app = create_app(Settings(data=tmp_path / "data", token=token, allowed_hosts=[]))
+    with TestClient(app, base_url="http://127.0.0.1:8000") as c:
+        routes = [("PATCH", f"/api/runs/{run_id}", {"name": "x"}),
+                  ("DELETE", f"/api/runs/{run_id}", None),
+                  ("GET", f"/api/runs/{run_id}/metadata", None), ("GET", "/api/runs", None)]
+        for method, path, body in routes:
+            r = c.request(method, path, json=body)
+            assert r.status_code == 401, (method, path, r.status_code)
+        bearer = {"Authorization": f"Bearer {token}"}
+        foreign = {**bearer, "Origin": "http://evil.example"}
+        for method, path, body in routes[:2]:  # they change the store: not from another site
+            r = c.request(method, path, json=body, headers=foreign)
+            assert r.status_code == 403, (method, path, r.status_code)
+        assert c.get(f"/api/runs/{run_id}/metadata", headers=bearer).status_code == 200
+        assert c.patch(f"/api/runs/{run_id}", json={"notes": "ok"}, headers=bearer
+                       ).json()["notes"] == "ok"
+        assert c.delete(f"/api/runs/{run_id}", headers=bearer).status_code == 204
+
+
+def _seed_one(folder: Path) -> int:
+    with Store(folder) as store:
+        run_id = store.create_run("one", {"controller": {"kind": "passive"}}, PARAMETERS,
+                                  COLUMNS, 1000.0, "fast")
+        store.finish(run_id, "failed", error="made by hand")
+    return run_id
