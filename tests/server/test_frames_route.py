@@ -8,6 +8,7 @@ import csv
 import io
 from collections.abc import Iterator
 
+import httpx2 as httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -99,9 +100,9 @@ def test_an_unknown_run_is_404(client: TestClient, run_id: int) -> None:
     assert client.get("/api/runs/abc/frames").status_code == 422
 
 
-def field_error(r: object) -> tuple[list[str], str]:
-    assert getattr(r, "status_code") == 422, getattr(r, "text")
-    (entry,) = getattr(r, "json")()["detail"]
+def field_error(r: httpx.Response) -> tuple[list[str], str]:
+    assert r.status_code == 422, r.text
+    (entry,) = r.json()["detail"]
     return entry["loc"], entry["msg"]
 
 
