@@ -1,65 +1,46 @@
-// The live view: a sliding window (10 s by default) of the stream's channels at the full
-// control rate, in five uPlot panels with fixed y scales (a choice per panel, no autoscale
-// jitter) and the x scale the window ending at the newest sample. Nothing here computes
-// physics: channels are drawn as they come (only m -> mm on the axis labels).
+// The live view: the followed run's channels at the full control rate in five uPlot panels
+// (livepanels.js), drawn from the samples kept in the browser (liverecord.js: the whole
+// run, up to 30 min), over the span livewindow.js gives (following the newest sample, or
+// zoomed / scrolled back), decimated to about 2 points per pixel column (livedecimate.js).
+// One redraw per animation frame, and only when something changed. Nothing here computes
+// physics: channels are drawn as they come (only m -> mm on the labels).
 //
-// One preallocated ring buffer per drawn channel (Float32Array, window × rate samples) is
-// filled by push(frame); a redraw is asked with requestAnimationFrame only when new samples
-// came, and it unrolls the rings into preallocated display arrays that uPlot reads in place.
+// Operator: drag on a plot zooms x (every plot) and stops following; the wheel scrolls in
+// time (Ctrl/⌘ + wheel zooms around the cursor); double-click or "Follow" follows again;
+// "hold" freezes the picture while samples are still kept. A cursor synced across the plots
+// with a readout (livecursor.js); per panel a scale choice, fixed or auto, off-scale markers
+// (livescale.js), series shown or hidden by clicking their key (remembered in localStorage)
+// and a PNG button. A page that joins mid-run backfills the run from its start
+// (livebackfill.js).
 
 import { el } from "./dom.js";
+import { CursorReadout } from "./livecursor.js";
+import { Backfill } from "./livebackfill.js";
+import { decimate, niceRange } from "./livedecimate.js";
+import { LIVE_PANELS, scaleLabel, seriesUnit } from "./livepanels.js";
+import { LiveRecord } from "./liverecord.js";
+import { drawOffScale, findOffScale, MAX_RUNS, offScaleText, visibleExtent } from "./livescale.js";
+import { LiveWindow } from "./livewindow.js";
 import { AXIS_FONT, drawLimit, drawMarkers, GRID, TICKS, tick } from "./plots.js";
+import { pngButton } from "./pngexport.js";
 
-/**
- * The live panels. `display` multiplies values for the axis labels only (m -> mm); scale
- * options are half-ranges in the channel's own unit (± value), the default first marked by
- * `scale`; `limit` names the /api/params limit drawn as a dashed line.
- */
-export const LIVE_PANELS = [
-  {
-    key: "road", title: "Road zr", unit: "mm", display: 1000,
-    series: [{ ch: "zr", label: "road zr", color: "#8d6e63" }],
-    scales: [0.005, 0.01, 0.025, 0.05, 0.1], scale: 0.025,
-  },
-  {
-    key: "acc", title: "Body (sprung mass) acceleration", unit: "m/s²", display: 1,
-    series: [
-      { ch: "acc_s", label: "z̈s", color: "#1f77b4" },
-      { ch: "acc_s_meas", label: "accelerometer", color: "#93c5fd", width: 1 },
-    ],
-    scales: [2, 5, 10, 20, 50], scale: 10,
-  },
-  {
-    key: "defl", title: "Suspension and tire deflection", unit: "mm", display: 1000,
-    series: [
-      { ch: "zsusp", label: "suspension zsusp", color: "#2ca02c" },
-      { ch: "zt", label: "tire zt", color: "#ff7f0e" },
-      { ch: "zsusp_ref", label: "zsusp reference", color: "#111827", dash: [5, 4], width: 1 },
-    ],
-    scales: [0.005, 0.01, 0.025, 0.04, 0.1], scale: 0.025, limit: "suspension_travel_limit_m",
-  },
-  {
-    key: "force", title: "Actuator force", unit: "N", display: 1,
-    series: [
-      { ch: "f_cmd", label: "commanded", color: "#6b7280", dash: [5, 4] },
-      { ch: "f_act", label: "actual", color: "#d62728" },
-      { ch: "f_meas", label: "measured (load cell)", color: "#9467bd", width: 1 },
-    ],
-    scales: [5, 10, 25, 50, 100, 400], scale: 50, limit: "force_limit_N",
-  },
-  {
-    key: "coil", title: "Coil voltage and current", unit: "V | A", display: 1,
-    series: [
-      { ch: "v_coil", label: "voltage [V]", color: "#0891b2" },
-      { ch: "i_coil", label: "current [A]", color: "#db2777", scale: "amps" },
-    ],
-    scales: [[5, 1.5], [15, 5], [30, 13]], scale: [15, 5], limit: "coil_voltage_limit_V",
-  },
-];
+export { LIVE_PANELS };
 
-function scaleLabel(panel, s) {
-  if (Array.isArray(s)) return `±${s[0]} V / ±${s[1]} A`;
-  return `±${tick(s * panel.display)} ${panel.unit}`;
+const HIDDEN_KEY = "quartercar.live.hidden";
+const HEAD_PX = 22;
+const X_AXIS_PX = 6;
+const BOTTOM_AXIS_PX = 44;
+const MIN_PLOT_PX = 56;
+const WHEEL_PAN = 0.1; // of the span, per wheel notch
+const WHEEL_ZOOM = 0.8;
+
+function loadHidden() {
+  try {
+    const v = JSON.parse(localStorage.getItem(HIDDEN_KEY) ?? "[]");
+    return new Set(Array.isArray(v) ? v.map(String) : []);
+  } catch {
+    return new Set();
+  }
 }
 
 export class LiveView {
@@ -70,26 +51,26 @@ export class LiveView {
   constructor(root, uPlot, { windowS = 10 } = {}) {
     this.root = root;
     this.uPlot = uPlot;
-    this.windowS = windowS;
+    this.win = new LiveWindow(windowS);
     this.rate = null;
     this.runId = null;
-    this.channelIndex = new Map();
-    this.cap = 0;
-    this.head = 0;
-    this.count = 0;
-    this.lastIndex = -1;
-    this.rings = [];
-    this.ringX = null;
-    this.dispX = null;
-    this.disp = [];
+    this.channels = LIVE_PANELS.flatMap((p) => p.series.map((s) => s.ch));
+    this.record = new LiveRecord(this.channels);
+    this.streamCols = this.channels.map(() => -1);
+    this.frameCols = this.channels.map(() => null);
+    this.backfill = new Backfill(this.record, () => this.runId, () => this.requestDraw());
+    this.hidden = loadHidden();
     this.markers = [];
     this.limits = {};
     this.hold = false;
     this.dirty = false;
+    this.forced = false;
     this.scheduled = false;
     this.draws = 0;
     this.panels = [];
-    this.channels = LIVE_PANELS.flatMap((p) => p.series.map((s) => s.ch));
+    this.hover = null; // the panel under the mouse
+    this.note = null;
+    this.follow = null;
     this.drawFrame = () => this.draw();
     this.build();
   }
@@ -97,47 +78,81 @@ export class LiveView {
   build() {
     this.root.replaceChildren();
     if (this.uPlot === null) return; // the page says why
-    for (const spec of LIVE_PANELS) {
-      const select = el("select", { "aria-label": `${spec.title}: fixed scale`, class: "scale" });
-      spec.scales.forEach((s, i) => {
-        const opt = el("option", { value: String(i), text: scaleLabel(spec, s) });
-        if (JSON.stringify(s) === JSON.stringify(spec.scale)) opt.selected = true;
-        select.append(opt);
-      });
-      const keys = el("span", { class: "keys" });
-      for (const s of spec.series) {
-        keys.append(el("span", { class: "key" }, el("i", { style: `background:${s.color}` }), s.label));
-      }
-      const head = el("div", { class: "panel-head" },
-        el("span", { class: "panel-title", text: `${spec.title} [${spec.unit}]` }), keys, select);
-      const body = el("div", { class: "panel-plot" });
-      const box = el("div", { class: "live-panel", "data-panel": spec.key }, head, body);
-      this.root.append(box);
-      const panel = { spec, box, body, select, u: null, range: spec.scale };
-      select.addEventListener("change", () => {
-        panel.range = spec.scales[Number(select.value)];
-        this.applyRange(panel);
-      });
-      this.panels.push(panel);
-    }
+    LIVE_PANELS.forEach((spec) => this.root.append(this.buildPanel(spec)));
+    this.readout = new CursorReadout(this.root);
     const last = this.panels.length - 1;
     this.panels.forEach((panel, i) => {
-      panel.u = new this.uPlot(this.plotOptions(panel, i === 0, i === last), this.emptyData(panel), panel.body);
+      panel.u = new this.uPlot(this.plotOptions(panel, i === 0, i === last), [new Float64Array(0),
+        ...panel.spec.series.map(() => new Float32Array(0))], panel.body);
+      this.bindPlot(panel);
     });
+    this.updateReadoutRows();
     new ResizeObserver(() => this.resize()).observe(this.root);
     window.addEventListener("resize", () => this.resize());
   }
 
+  buildPanel(spec) {
+    const select = el("select", { "aria-label": `${spec.title}: scale`, class: "scale", "data-testid": "live-scale" });
+    select.append(el("option", { value: "auto", text: "auto" }));
+    spec.scales.forEach((s, i) => {
+      const opt = el("option", { value: String(i), text: scaleLabel(spec, s, tick) });
+      if (JSON.stringify(s) === JSON.stringify(spec.scale)) opt.selected = true;
+      select.append(opt);
+    });
+    const panel = {
+      spec, select, u: null, mode: spec.scales.findIndex((s) => JSON.stringify(s) === JSON.stringify(spec.scale)),
+      show: spec.series.map((s) => !this.hidden.has(s.ch)),
+      chans: spec.series.map((s) => this.channels.indexOf(s.ch)),
+      ranges: {}, grown: {}, cap: 0, n: -1, x: null, ys: [], data: null,
+      off: new Int32Array(4 * MAX_RUNS), offCount: 0, offText: "",
+    };
+    this.setFixed(panel);
+    const keys = el("span", { class: "keys" });
+    panel.keys = spec.series.map((s, i) => {
+      const key = el("button", {
+        type: "button", class: "key", "data-ch": s.ch, "aria-pressed": String(panel.show[i]),
+        title: `show or hide ${s.label}`,
+      }, el("i", { style: `background:${s.color}` }), s.label);
+      key.addEventListener("click", () => this.toggleSeries(panel, i));
+      keys.append(key);
+      return key;
+    });
+    panel.offNote = el("span", { class: "off-scale", "data-testid": "off-scale", "aria-live": "polite" });
+    const title = `${spec.title} [${spec.unit}]`;
+    const head = el("div", { class: "panel-head" }, el("span", { class: "panel-title", text: title }), keys,
+      panel.offNote, select, pngButton(() => panel.u, title, `live-${spec.key}`));
+    panel.body = el("div", { class: "panel-plot" });
+    panel.box = el("div", { class: "live-panel", "data-panel": spec.key }, head, panel.body);
+    select.addEventListener("change", () => {
+      panel.mode = select.value === "auto" ? "auto" : Number(select.value);
+      if (panel.mode !== "auto") this.setFixed(panel);
+      panel.grown = {};
+      this.requestDraw(true);
+    });
+    this.panels.push(panel);
+    return panel.box;
+  }
+
+  setFixed(panel) {
+    const r = panel.spec.scales[panel.mode];
+    if (Array.isArray(r)) {
+      panel.ranges.y = [-r[0], r[0]];
+      panel.ranges.amps = [-r[1], r[1]];
+    } else {
+      panel.ranges.y = [-r, r];
+    }
+  }
+
   plotOptions(panel, first, bottom) {
     const { spec } = panel;
-    const aHalf = Array.isArray(panel.range) ? panel.range[1] : null;
+    const twoScales = Array.isArray(spec.scale);
     const scales = {
-      x: { time: false, auto: false, range: (u, min, max) => (min === null ? [0, this.windowS] : [min, max]) },
-      y: { auto: false, range: () => this.yRange(panel, 0) },
+      x: { time: false, auto: false },
+      y: { auto: false, range: () => panel.ranges.y },
     };
     const axes = [
       {
-        scale: "x", grid: GRID, ticks: TICKS, font: AXIS_FONT, size: bottom ? 30 : 6, gap: 3,
+        scale: "x", grid: GRID, ticks: TICKS, font: AXIS_FONT, size: bottom ? BOTTOM_AXIS_PX - 14 : X_AXIS_PX, gap: 3,
         values: bottom ? (u, splits) => splits.map(tick) : (u, splits) => splits.map(() => ""),
         label: bottom ? "t [s]" : undefined, labelSize: bottom ? 14 : 0, labelFont: AXIS_FONT,
       },
@@ -146,8 +161,8 @@ export class LiveView {
         values: (u, splits) => splits.map((v) => tick(v * spec.display)),
       },
     ];
-    if (aHalf !== null) {
-      scales.amps = { auto: false, range: () => this.yRange(panel, 1) };
+    if (twoScales) {
+      scales.amps = { auto: false, range: () => panel.ranges.amps };
       axes.push({
         scale: "amps", side: 1, grid: { show: false }, ticks: TICKS, font: AXIS_FONT, size: 44, gap: 3, space: 16,
         values: (u, splits) => splits.map(tick), stroke: "#db2777",
@@ -157,135 +172,225 @@ export class LiveView {
     }
     return {
       width: Math.max(200, panel.body.clientWidth),
-      height: this.plotHeight(),
+      height: this.plotHeight(bottom),
       legend: { show: false },
-      cursor: { drag: { x: false, y: false, setScale: false }, points: { show: false } },
+      cursor: {
+        sync: { key: "quartercar-live", setSeries: false },
+        drag: { x: true, y: false, setScale: false, dist: 4 },
+        points: { show: false },
+        bind: { dblclick: () => () => { this.followNow(); return null; } },
+      },
       padding: [8, 0, 0, 0],
       pxAlign: 1,
       scales,
       axes,
-      series: [{}, ...spec.series.map((s) => ({
+      series: [{}, ...spec.series.map((s, i) => ({
         label: s.label, stroke: s.color, width: s.width ?? 1.5, dash: s.dash, scale: s.scale ?? "y",
-        points: { show: false },
+        points: { show: false }, show: panel.show[i],
       }))],
       hooks: {
         draw: [(u) => {
           drawLimit(u, this.limits[spec.limit], "y");
           drawMarkers(u, this.markers, first);
+          drawOffScale(u, panel);
         }],
+        setCursor: [(u) => this.onCursor(panel, u)],
+        setSelect: [(u) => this.onSelect(panel, u)],
       },
     };
   }
 
-  yRange(panel, which) {
-    const r = Array.isArray(panel.range) ? panel.range[which] : panel.range;
-    return [-r, r];
-  }
-
-  applyRange(panel) {
-    if (panel.u === null) return;
-    panel.u.batch(() => {
-      panel.u.setScale("y", { min: this.yRange(panel, 0)[0], max: this.yRange(panel, 0)[1] });
-      if (panel.u.scales.amps) panel.u.setScale("amps", { min: this.yRange(panel, 1)[0], max: this.yRange(panel, 1)[1] });
+  bindPlot(panel) {
+    const over = panel.u.over;
+    over.addEventListener("mouseenter", () => { this.hover = panel; });
+    over.addEventListener("mouseleave", () => {
+      if (this.hover === panel) this.hover = null;
+      this.readout.hide();
     });
+    over.addEventListener("wheel", (e) => {
+      if (this.rate === null || this.record.empty) return;
+      e.preventDefault();
+      const [tFirst, tLast] = this.span();
+      const notch = Math.sign(e.deltaY || e.deltaX);
+      if (e.ctrlKey || e.metaKey) {
+        const t = panel.u.posToVal(e.offsetX, "x");
+        this.win.zoomAt(t, notch > 0 ? 1 / WHEEL_ZOOM : WHEEL_ZOOM, tFirst, tLast);
+      } else {
+        this.win.pan(notch * WHEEL_PAN, tFirst, tLast);
+      }
+      this.viewChanged();
+    }, { passive: false });
   }
 
-  emptyData(panel) {
-    return [new Float64Array(0), ...panel.spec.series.map(() => new Float32Array(0))];
+  /** The kept samples' first and last time [s] (0, 0 before any). */
+  span() {
+    const r = this.record;
+    if (r.empty || this.rate === null) return [0, 0];
+    return [r.first / this.rate, (r.end - 1) / this.rate];
   }
 
-  plotHeight() {
-    const top = this.root.getBoundingClientRect().top;
-    const avail = window.innerHeight - Math.max(0, top) - 12;
-    return Math.max(80, Math.min(240, Math.floor(avail / LIVE_PANELS.length) - 24));
+  onSelect(panel, u) {
+    if (panel !== this.hover || u.select.width < 4) return;
+    const a = u.posToVal(u.select.left, "x");
+    const b = u.posToVal(u.select.left + u.select.width, "x");
+    for (const p of this.panels) p.u.setSelect({ left: 0, top: 0, width: 0, height: 0 }, false);
+    this.win.zoom(a, b);
+    this.viewChanged();
+  }
+
+  onCursor(panel, u) {
+    if (panel !== this.hover || this.rate === null) return;
+    const left = u.cursor.left;
+    if (left === undefined || left < 0 || this.record.empty) {
+      this.readout.hide();
+      return;
+    }
+    const t = u.posToVal(left, "x");
+    const r = this.record;
+    const index = Math.min(r.end - 1, Math.max(r.first, Math.round(t * this.rate)));
+    const box = this.root.getBoundingClientRect();
+    const over = u.over.getBoundingClientRect();
+    this.readout.show(index, index / this.rate, over.left - box.left + left, over.top - box.top + u.cursor.top);
+  }
+
+  updateReadoutRows() {
+    if (!this.readout) return;
+    this.readout.setRows(this.panels.map((p) => ({
+      title: p.spec.title,
+      rows: p.spec.series.flatMap((s, i) => (p.show[i] && p.chans[i] >= 0 ? [{
+        ch: s.ch, label: s.label, color: s.color, ...seriesUnit(p.spec, s),
+        value: (index) => this.record.value(p.chans[i], index),
+      }] : [])),
+    })));
+  }
+
+  toggleSeries(panel, i) {
+    panel.show[i] = !panel.show[i];
+    const ch = panel.spec.series[i].ch;
+    if (panel.show[i]) this.hidden.delete(ch);
+    else this.hidden.add(ch);
+    try {
+      localStorage.setItem(HIDDEN_KEY, JSON.stringify([...this.hidden]));
+    } catch {
+      // storage refused (private mode): shown or hidden for this page only
+    }
+    panel.keys[i].setAttribute("aria-pressed", String(panel.show[i]));
+    panel.u?.setSeries(i + 1, { show: panel.show[i] });
+    panel.grown = {};
+    this.updateReadoutRows();
+    this.requestDraw(true);
+  }
+
+  /** Hooks for the toolbar: the window select, hold, Follow and the note on kept samples. */
+  bindToolbar({ window: select, hold, follow, note }) {
+    this.note = note;
+    this.follow = follow;
+    select.addEventListener("change", () => this.setWindow(select.value === "run" ? Infinity : Number(select.value)));
+    hold.addEventListener("change", () => this.setHold(hold.checked));
+    follow.addEventListener("click", () => this.followNow());
+    this.showFollowing();
+  }
+
+  showFollowing() {
+    this.root.dataset.following = String(this.win.following);
+    if (this.follow) this.follow.setAttribute("aria-pressed", String(this.win.following));
+  }
+
+  viewChanged() {
+    for (const p of this.panels) p.grown = {};
+    this.showFollowing();
+    this.requestDraw(true);
+  }
+
+  followNow() {
+    this.win.follow();
+    this.viewChanged();
+  }
+
+  plotHeight(bottom) {
+    const scroller = this.root.closest(".content");
+    const top = this.root.getBoundingClientRect().top + (scroller ? scroller.scrollTop : 0);
+    const n = LIVE_PANELS.length;
+    const avail = window.innerHeight - Math.max(0, top) - 14;
+    const each = Math.floor((avail - n * (HEAD_PX + 1) - (BOTTOM_AXIS_PX - X_AXIS_PX)) / n);
+    const h = Math.max(MIN_PLOT_PX, Math.min(240, each));
+    return bottom ? h + BOTTOM_AXIS_PX - X_AXIS_PX : h;
   }
 
   resize() {
-    const h = this.plotHeight();
-    for (const p of this.panels) {
-      if (p.u === null || p.body.clientWidth === 0) continue;
+    const last = this.panels.length - 1;
+    this.panels.forEach((p, i) => {
+      if (p.u === null || p.body.clientWidth === 0) return;
       const w = p.body.clientWidth;
-      if (w !== p.u.width || h !== p.u.height) p.u.setSize({ width: w, height: h });
-    }
+      const h = this.plotHeight(i === last);
+      if (w !== p.u.width || h !== p.u.height) {
+        p.u.setSize({ width: w, height: h });
+        this.requestDraw(true);
+      }
+    });
   }
 
   /** The rig's limits (GET /api/params), drawn as dashed lines. */
   setLimits(params) {
     for (const row of params?.limits ?? []) this.limits[row.name] = row.value;
-    this.requestDraw();
+    this.requestDraw(true);
   }
 
   /** A hello or run_started: the channels and rate of the run now live. */
   configure(msg) {
     if (!msg.run) return;
-    const sameRun = msg.run.id === this.runId;
-    this.channelIndex = new Map(msg.channels.map((c, i) => [c, i]));
-    if (sameRun && msg.rate_hz === this.rate) return; // a reconnect mid-run: keep the window
+    const index = new Map(msg.channels.map((c, i) => [c, i]));
+    this.streamCols = this.channels.map((ch) => index.get(ch) ?? -1);
+    if (msg.run.id === this.runId && msg.rate_hz === this.rate) return; // a reconnect: keep all
     this.runId = msg.run.id;
     this.rate = msg.rate_hz;
     this.markers = [];
-    this.allocate(Math.max(1, Math.round(this.windowS * this.rate)));
+    this.record.reset();
+    this.win.follow();
     this.root.dataset.run = String(this.runId);
-    this.requestDraw();
+    this.viewChanged();
   }
 
-  allocate(cap, keep = false) {
-    const old = keep && this.count > 0 ? this.unroll() : null;
-    const oldCount = old ? Math.min(this.count, cap) : 0;
-    this.cap = cap;
-    this.ringX = new Float64Array(cap);
-    this.dispX = new Float64Array(cap);
-    this.rings = this.channels.map(() => new Float32Array(cap));
-    this.disp = this.channels.map(() => new Float32Array(cap));
-    this.head = 0;
-    this.count = 0;
-    if (old) {
-      const from = old.n - oldCount;
-      this.ringX.set(old.x.subarray(from, old.n), 0);
-      this.rings.forEach((r, i) => r.set(old.ys[i].subarray(from, old.n), 0));
-      this.count = oldCount;
-      this.head = oldCount % cap;
-    }
+  /** A stored run (GET /api/runs/{id}) that ended: drawn whole, fetched from the server. */
+  showRun(run) {
+    if (run.id === this.runId) return;
+    this.runId = run.id;
+    this.rate = run.rate_hz;
+    this.markers = [];
+    this.record.reset();
+    this.win.follow();
+    this.root.dataset.run = String(this.runId);
+    this.viewChanged();
+    this.backfill.load(run.id);
   }
 
   setWindow(seconds) {
-    this.windowS = seconds;
-    if (this.rate !== null) this.allocate(Math.max(1, Math.round(seconds * this.rate)), true);
-    this.requestDraw();
+    this.win.setSpan(seconds);
+    this.viewChanged();
   }
 
+  /** Hold: the view stops where it is (following resumes when released, if it was on). */
   setHold(hold) {
+    if (hold === this.hold) return;
     this.hold = hold;
-    if (!hold) this.requestDraw();
+    if (hold) {
+      this.heldFollowing = this.win.following;
+      const [x0, x1] = this.win.range(...this.span());
+      this.win.zoom(x0, x1);
+    } else if (this.heldFollowing) {
+      this.win.follow();
+    }
+    this.viewChanged();
   }
 
   push(frame) {
-    if (frame.runId !== this.runId || this.cap === 0) return;
-    const n = frame.nSamples;
-    const skip = Math.max(0, n - this.cap); // a frame longer than the window: keep its end
-    const m = n - skip;
-    const first = Math.min(m, this.cap - this.head);
+    if (frame.runId !== this.runId || this.rate === null) return;
     for (let c = 0; c < this.channels.length; c++) {
-      const idx = this.channelIndex.get(this.channels[c]);
-      const ring = this.rings[c];
-      if (idx === undefined) {
-        ring.fill(NaN, this.head, this.head + first);
-        if (first < m) ring.fill(NaN, 0, m - first);
-        continue;
-      }
-      const src = frame.channels[idx];
-      ring.set(src.subarray(skip, skip + first), this.head);
-      if (first < m) ring.set(src.subarray(skip + first, n), 0);
+      const i = this.streamCols[c];
+      this.frameCols[c] = i < 0 ? null : frame.channels[i];
     }
-    const rate = this.rate;
-    let k = this.head;
-    for (let j = skip; j < n; j++) {
-      this.ringX[k] = (frame.firstIndex + j) / rate;
-      k = k + 1 === this.cap ? 0 : k + 1;
-    }
-    this.head = k;
-    this.count = Math.min(this.cap, this.count + m);
-    this.lastIndex = frame.firstIndex + n - 1;
+    this.record.write(frame.firstIndex, frame.nSamples, this.frameCols);
+    this.backfill.start(this.runId);
     this.requestDraw();
   }
 
@@ -294,62 +399,104 @@ export class LiveView {
     if (this.rate === null) return;
     if (this.markers.some((m) => m.index === index && m.label === label)) return;
     this.markers.push({ index, t: index / this.rate, label, color });
-    this.requestDraw();
+    this.requestDraw(true);
   }
 
-  requestDraw() {
+  /** Ask for a redraw at the next animation frame; `forced`: also while held. */
+  requestDraw(forced = false) {
     this.dirty = true;
+    this.forced ||= forced;
     if (!this.scheduled && this.uPlot !== null) {
       this.scheduled = true;
       requestAnimationFrame(this.drawFrame);
     }
   }
 
-  /** The rings in time order, into the display arrays (no allocation once full). */
-  unroll() {
-    const n = this.count;
-    if (this.cap === 0) return { n: 0, x: new Float64Array(0), ys: this.channels.map(() => new Float32Array(0)) };
-    if (n < this.cap) {
-      // not wrapped yet: the samples sit at 0..n-1 in order
-      return { n, x: this.ringX.subarray(0, n), ys: this.rings.map((r) => r.subarray(0, n)) };
-    }
-    const h = this.head;
-    const tail = this.cap - h;
-    this.dispX.set(this.ringX.subarray(h), 0);
-    this.dispX.set(this.ringX.subarray(0, h), tail);
-    for (let c = 0; c < this.rings.length; c++) {
-      this.disp[c].set(this.rings[c].subarray(h), 0);
-      this.disp[c].set(this.rings[c].subarray(0, h), tail);
-    }
-    return { n, x: this.dispX, ys: this.disp };
-  }
-
   draw() {
     this.scheduled = false;
-    if (!this.dirty || this.hold || this.root.offsetParent === null) return; // hidden tab: draw when shown
+    if (!this.dirty || this.root.offsetParent === null) return; // hidden tab: draw when shown
+    if (this.hold && !this.forced) return;
     this.dirty = false;
-    const { n, x, ys } = this.unroll();
-    const tEnd = this.rate !== null && this.lastIndex >= 0 ? this.lastIndex / this.rate : 0;
-    const xMin = Math.max(0, tEnd - this.windowS);
-    const xMax = xMin + this.windowS;
-    let c = 0;
-    for (const p of this.panels) {
-      const data = [x];
-      for (let s = 0; s < p.spec.series.length; s++) data.push(ys[c++]);
-      p.u.batch(() => {
-        p.u.setData(data, false);
-        p.u.setScale("x", { min: xMin, max: xMax });
-      });
-    }
+    this.forced = false;
+    const rec = this.record;
+    const rate = this.rate ?? 1;
+    const [tFirst, tLast] = this.span();
+    const [x0, x1] = this.win.range(tFirst, tLast);
+    const i0 = rec.empty ? 0 : Math.max(rec.first, Math.ceil(x0 * rate - 1e-6));
+    const i1 = rec.empty ? 0 : Math.min(rec.end, Math.floor(x1 * rate + 1e-6) + 1);
+    for (const p of this.panels) this.drawPanel(p, i0, i1, rate, x0, x1);
     this.draws += 1;
-    this.root.dataset.samples = String(n);
-    this.root.dataset.draws = String(this.draws);
+    const ds = this.root.dataset;
+    ds.samples = String(Math.max(0, i1 - i0));
+    ds.draws = String(this.draws);
+    ds.kept = String(rec.kept);
+    ds.firstIndex = String(rec.first);
+    ds.missing = String(rec.missing);
+    this.showFollowing();
+    this.updateNote();
+  }
+
+  drawPanel(p, i0, i1, rate, x0, x1) {
+    const cols = Math.max(16, Math.round(p.u.bbox.width / (window.devicePixelRatio || 1)));
+    if (p.cap < 2 * cols) {
+      p.cap = 2 * cols;
+      p.x = new Float64Array(p.cap);
+      p.ys = p.spec.series.map(() => new Float32Array(p.cap));
+      p.n = -1;
+    }
+    const n = decimate(this.record, p.chans, p.show, i0, i1, cols, rate, p.x, p.ys);
+    if (n !== p.n) {
+      p.n = n;
+      p.data = [p.x.subarray(0, n), ...p.ys.map((y) => y.subarray(0, n))];
+    }
+    if (p.mode === "auto") this.autoRanges(p, n);
+    p.offCount = p.mode === "auto" ? 0 : findOffScale(p, n, p.ranges);
+    const text = offScaleText(p);
+    if (text !== p.offText) {
+      p.offText = text;
+      p.offNote.textContent = text;
+    }
+    p.u.batch(() => {
+      p.u.setData(p.data, false);
+      p.u.setScale("x", { min: x0, max: x1 });
+      for (const key of Object.keys(p.ranges)) p.u.setScale(key, { min: p.ranges[key][0], max: p.ranges[key][1] });
+    });
+    p.box.dataset.xMin = String(p.u.scales.x.min);
+    p.box.dataset.xMax = String(p.u.scales.x.max);
+    p.box.dataset.yMin = String(p.ranges.y[0]);
+    p.box.dataset.yMax = String(p.ranges.y[1]);
+  }
+
+  autoRanges(p, n) {
+    const ext = [NaN, NaN];
+    const fixed = p.spec.scales[0];
+    const keys = Array.isArray(fixed) ? [["y", fixed[0]], ["amps", fixed[1]]] : [["y", fixed]];
+    for (const [key, smallest] of keys) {
+      visibleExtent(p, key, n, ext);
+      let r = niceRange(ext[0], ext[1], smallest / 20);
+      const g = p.grown[key];
+      if (r === null) r = g ?? p.ranges[key];
+      else if (g && this.win.following) r = [Math.min(r[0], g[0]), Math.max(r[1], g[1])];
+      p.grown[key] = r;
+      p.ranges[key] = r;
+    }
+  }
+
+  updateNote() {
+    if (this.note === null || this.rate === null) return;
+    const r = this.record;
+    const s = (n) => `${(n / this.rate).toFixed(1)} s`;
+    let text = r.empty ? "" : `kept ${s(r.kept)} from t = ${s(r.first)}`;
+    if (r.dropped > 0) text += ` (the oldest ${s(r.dropped)} dropped: at most ${s(r.maxSamples)} are kept)`;
+    const missing = r.nextMissing();
+    if (missing !== null) text += ` · fetching ${s(missing[1] - missing[0])} from the server…`;
+    if (this.hold) text += " · held";
+    if (this.note.textContent !== text) this.note.textContent = text;
   }
 
   /** After the tab comes back into view: size and draw what came meanwhile. */
   shown() {
     this.resize();
-    this.dirty = true;
-    this.requestDraw();
+    this.requestDraw(true);
   }
 }

@@ -117,8 +117,25 @@ tabs.forEach(([t], i) => {
   });
 });
 
-$("window").addEventListener("change", (e) => live.setWindow(Number(e.target.value)));
-$("hold").addEventListener("change", (e) => live.setHold(e.target.checked));
+// ---- live view: its toolbar (the backfill of a run joined mid-run is live.js's own: on
+// the first frame of a run it did not see start, it fetches the samples before it)
+live.bindToolbar({ window: $("window"), hold: $("hold"), follow: $("follow"), note: $("live-note") });
+/** No run live and none drawn yet (a page opened after a run): draw the last run. */
+async function showLastRun() {
+  if (live.runId !== null) return;
+  try {
+    const [last] = await api.runs(1);
+    if (last === undefined || live.runId !== null) return;
+    const run = await api.run(last.id);
+    live.showRun(run);
+    run.events.filter((ev) => ev.kind in END_EVENTS).forEach(markEvent);
+  } catch {
+    // the server is away: the stream's reconnect brings the next hello
+  }
+}
+stream.on("hello", (msg) => {
+  if (!msg.run) showLastRun();
+});
 
 // ---- the operator token, asked once when the server wants one
 setTokenPrompt(() => new Promise((resolve) => {

@@ -1,0 +1,153 @@
+// Decimation of the kept samples (liverecord.js) for drawing: the samples [i0, i1) of some
+// channels as at most 2 points per pixel column, so that a plot draws the same picture from
+// far fewer points. Pure functions over preallocated output arrays: nothing is allocated.
+//
+// With at most 2·cols samples, the samples themselves: x_j = (i0 + j) / rate_hz.
+// Otherwise min/max decimation: the span is cut into cols buckets,
+//   bucket b = [i0 + ⌊b·N/cols⌋, i0 + ⌊(b+1)·N/cols⌋), N = i1 − i0,
+// and each series gets its bucket's min and max (NaN ignored; NaN when the bucket has no
+// value) as two points, in the order they occur, at x = the bucket's first and last
+// sample's time. Every extreme of the data is drawn (a peak never disappears), and each
+// point is within one pixel column of where it belongs. A bucket is read through the
+// record's block summaries where it covers whole blocks, so a long span costs about
+// N / BLOCK reads per series, not N.
+
+import { BLOCK, CHUNK } from "./liverecord.js";
+
+const scratch = new Float64Array(4);
+
+/**
+ * Min and max of channel c over the indices [a, b) into out: [min, minIndex, max,
+ * maxIndex]; NaN, −1 when none of them holds a value.
+ */
+export function minMax(rec, c, a, b, out = scratch) {
+  let lo = NaN;
+  let hi = NaN;
+  let loAt = -1;
+  let hiAt = -1;
+  let i = a;
+  while (i < b) {
+    const k = Math.floor(i / CHUNK);
+    const base = k * CHUNK;
+    const stop = Math.min(b, base + CHUNK);
+    const s = rec.chunkOf(i);
+    if (s === null) {
+      i = stop;
+      continue;
+    }
+    const y = s.ys[c];
+    let off = i - base;
+    const offStop = stop - base;
+    while (off < offStop) {
+      if (off % BLOCK === 0 && off + BLOCK <= offStop) {
+        // a whole block: its summary
+        const blk = off / BLOCK;
+        const bl = s.bmin[c][blk];
+        if (bl === bl) {
+          if (!(bl >= lo)) { lo = bl; loAt = base + off + s.bminAt[c][blk]; }
+          const bh = s.bmax[c][blk];
+          if (!(bh <= hi)) { hi = bh; hiAt = base + off + s.bmaxAt[c][blk]; }
+        }
+        off += BLOCK;
+      } else {
+        const v = y[off];
+        if (v === v) {
+          if (!(v >= lo)) { lo = v; loAt = base + off; }
+          if (!(v <= hi)) { hi = v; hiAt = base + off; }
+        }
+        off += 1;
+      }
+    }
+    i = stop;
+  }
+  out[0] = lo;
+  out[1] = loAt;
+  out[2] = hi;
+  out[3] = hiAt;
+  return out;
+}
+
+/** Channel c's samples [a, b) into y from position at (NaN where not kept). */
+export function copyRaw(rec, c, a, b, y, at) {
+  let i = a;
+  while (i < b) {
+    const k = Math.floor(i / CHUNK);
+    const stop = Math.min(b, (k + 1) * CHUNK);
+    const s = rec.chunkOf(i);
+    const pos = at + (i - a);
+    if (s === null) y.fill(NaN, pos, pos + stop - i);
+    else y.set(s.ys[c].subarray(i - k * CHUNK, stop - k * CHUNK), pos);
+    i = stop;
+  }
+}
+
+/**
+ * The points to draw for the samples [i0, i1) of the record's channels `chans` (indices into
+ * rec.channels; a negative one, or one with show[s] false, is skipped and its y left as it
+ * was), at most 2·cols of them: x (seconds) into x, channel chans[s] into ys[s]. Every
+ * output array must hold 2·cols values. Returns the number of points.
+ */
+export function decimate(rec, chans, show, i0, i1, cols, rate, x, ys) {
+  const n = Math.max(0, i1 - i0);
+  if (n === 0) return 0;
+  if (n <= 2 * cols) {
+    for (let j = 0; j < n; j++) x[j] = (i0 + j) / rate;
+    for (let s = 0; s < chans.length; s++) {
+      if (chans[s] >= 0 && show[s]) copyRaw(rec, chans[s], i0, i1, ys[s], 0);
+    }
+    return n;
+  }
+  for (let bk = 0; bk < cols; bk++) {
+    const a = i0 + Math.floor((bk * n) / cols);
+    const b = i0 + Math.floor(((bk + 1) * n) / cols);
+    x[2 * bk] = a / rate;
+    x[2 * bk + 1] = (b - 1) / rate;
+  }
+  for (let s = 0; s < chans.length; s++) {
+    const c = chans[s];
+    if (c < 0 || !show[s]) continue;
+    const y = ys[s];
+    for (let bk = 0; bk < cols; bk++) {
+      const a = i0 + Math.floor((bk * n) / cols);
+      const b = i0 + Math.floor(((bk + 1) * n) / cols);
+      const m = minMax(rec, c, a, b);
+      if (m[1] <= m[3]) {
+        y[2 * bk] = m[0];
+        y[2 * bk + 1] = m[2];
+      } else {
+        y[2 * bk] = m[2];
+        y[2 * bk + 1] = m[0];
+      }
+    }
+  }
+  return 2 * cols;
+}
+
+/** A 1-2-5 step near `raw` (> 0). */
+export function niceStep(raw) {
+  const p = 10 ** Math.floor(Math.log10(raw));
+  const f = raw / p;
+  return (f <= 1 ? 1 : f <= 2 ? 2 : f <= 5 ? 5 : 10) * p;
+}
+
+/**
+ * The autoscale range of values lo … hi (NaN: none): 5 % margin on each side, then widened
+ * to multiples of a 1-2-5 step of about a quarter of the span, so that small changes of the
+ * data do not move it. `minHalf` is the smallest half-range (a flat trace gets ±minHalf
+ * around its value). Returns [min, max], or null when there is no value.
+ */
+export function niceRange(lo, hi, minHalf) {
+  if (!(lo <= hi)) return null;
+  let a = lo;
+  let b = hi;
+  if (b - a < 2 * minHalf) {
+    const mid = (a + b) / 2;
+    a = mid - minHalf;
+    b = mid + minHalf;
+  }
+  const margin = 0.05 * (b - a);
+  a -= margin;
+  b += margin;
+  const step = niceStep((b - a) / 4);
+  return [Math.floor(a / step) * step, Math.ceil(b / step) * step];
+}
