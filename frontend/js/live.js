@@ -19,17 +19,16 @@ import { Backfill } from "./livebackfill.js";
 import { decimate, niceRange } from "./livedecimate.js";
 import { LIVE_PANELS, scaleLabel, seriesUnit } from "./livepanels.js";
 import { LiveRecord } from "./liverecord.js";
-import { drawOffScale, findOffScale, MAX_RUNS, offScaleText, visibleExtent } from "./livescale.js";
+import { findOffScale, MAX_RUNS, offScaleText, visibleExtent } from "./livescale.js";
+import { BOTTOM_AXIS_PX, plotOptions, X_AXIS_PX } from "./liveplot.js";
 import { LiveWindow } from "./livewindow.js";
-import { AXIS_FONT, drawLimit, drawMarkers, GRID, TICKS, tick } from "./plots.js";
+import { tick } from "./plots.js";
 import { pngButton } from "./pngexport.js";
 
 export { LIVE_PANELS };
 
 const HIDDEN_KEY = "quartercar.live.hidden";
 const HEAD_PX = 22;
-const X_AXIS_PX = 6;
-const BOTTOM_AXIS_PX = 44;
 const MIN_PLOT_PX = 56;
 const WHEEL_PAN = 0.1; // of the span, per wheel notch
 const WHEEL_ZOOM = 0.8;
@@ -82,7 +81,13 @@ export class LiveView {
     this.readout = new CursorReadout(this.root);
     const last = this.panels.length - 1;
     this.panels.forEach((panel, i) => {
-      panel.u = new this.uPlot(this.plotOptions(panel, i === 0, i === last), [new Float64Array(0),
+      const opts = plotOptions(panel, {
+        first: i === 0, bottom: i === last, width: Math.max(200, panel.body.clientWidth),
+        height: this.plotHeight(i === last), limits: this.limits, markers: () => this.markers,
+        onCursor: (u) => this.onCursor(panel, u), onSelect: (u) => this.onSelect(panel, u),
+        onDblclick: () => this.followNow(),
+      });
+      panel.u = new this.uPlot(opts, [new Float64Array(0),
         ...panel.spec.series.map(() => new Float32Array(0))], panel.body);
       this.bindPlot(panel);
     });
@@ -141,63 +146,6 @@ export class LiveView {
     } else {
       panel.ranges.y = [-r, r];
     }
-  }
-
-  plotOptions(panel, first, bottom) {
-    const { spec } = panel;
-    const twoScales = Array.isArray(spec.scale);
-    const scales = {
-      x: { time: false, auto: false },
-      y: { auto: false, range: () => panel.ranges.y },
-    };
-    const axes = [
-      {
-        scale: "x", grid: GRID, ticks: TICKS, font: AXIS_FONT, size: bottom ? BOTTOM_AXIS_PX - 14 : X_AXIS_PX, gap: 3,
-        values: bottom ? (u, splits) => splits.map(tick) : (u, splits) => splits.map(() => ""),
-        label: bottom ? "t [s]" : undefined, labelSize: bottom ? 14 : 0, labelFont: AXIS_FONT,
-      },
-      {
-        scale: "y", grid: GRID, ticks: TICKS, font: AXIS_FONT, size: 52, gap: 3, space: 16,
-        values: (u, splits) => splits.map((v) => tick(v * spec.display)),
-      },
-    ];
-    if (twoScales) {
-      scales.amps = { auto: false, range: () => panel.ranges.amps };
-      axes.push({
-        scale: "amps", side: 1, grid: { show: false }, ticks: TICKS, font: AXIS_FONT, size: 44, gap: 3, space: 16,
-        values: (u, splits) => splits.map(tick), stroke: "#db2777",
-      });
-    } else {
-      axes.push({ scale: "y", side: 1, grid: { show: false }, ticks: { show: false }, size: 44, values: () => [] });
-    }
-    return {
-      width: Math.max(200, panel.body.clientWidth),
-      height: this.plotHeight(bottom),
-      legend: { show: false },
-      cursor: {
-        sync: { key: "quartercar-live", setSeries: false },
-        drag: { x: true, y: false, setScale: false, dist: 4 },
-        points: { show: false },
-        bind: { dblclick: () => () => { this.followNow(); return null; } },
-      },
-      padding: [8, 0, 0, 0],
-      pxAlign: 1,
-      scales,
-      axes,
-      series: [{}, ...spec.series.map((s, i) => ({
-        label: s.label, stroke: s.color, width: s.width ?? 1.5, dash: s.dash, scale: s.scale ?? "y",
-        points: { show: false }, show: panel.show[i],
-      }))],
-      hooks: {
-        draw: [(u) => {
-          drawLimit(u, this.limits[spec.limit], "y");
-          drawMarkers(u, this.markers, first);
-          drawOffScale(u, panel);
-        }],
-        setCursor: [(u) => this.onCursor(panel, u)],
-        setSelect: [(u) => this.onSelect(panel, u)],
-      },
-    };
   }
 
   bindPlot(panel) {

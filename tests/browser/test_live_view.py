@@ -237,8 +237,11 @@ def test_a_hidden_series_stays_hidden_after_a_reload(tab: Any) -> None:
     page.reload()
     page.wait_for_selector("[data-testid=connection][data-state=connected]")
     assert page.get_attribute(key, "aria-pressed") == "false"
+    # no run live: the page draws the last run, fetched whole from the server
+    wait_live(page, "Number(d.kept) === 3001 && d.firstIndex === '0'")
     box = page.locator(f"{LIVE} [data-panel=acc] .u-over").bounding_box()
-    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.move(box["x"] + box["width"] / 3, box["y"] + box["height"] / 3)
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, steps=3)
     page.wait_for_selector(f"{READOUT}:not([hidden])")
     assert page.locator(f"{READOUT} [data-ch=acc_s_meas]").count() == 0
     assert page.locator(f"{READOUT} [data-ch=acc_s]").count() == 1
