@@ -44,7 +44,9 @@ RED_PIXELS_JS = """([selector, rows]) => {
   const ctx = canvas.getContext('2d');
   const px = ctx.getImageData(0, 0, canvas.width, rows).data;
   let n = 0;
-  for (let i = 0; i < px.length; i += 4) if (px[i] > 180 && px[i + 1] < 90 && px[i + 2] < 90) n += 1;
+  for (let i = 0; i < px.length; i += 4) {
+    if (px[i] > 180 && px[i + 1] < 90 && px[i + 2] < 90) n += 1;
+  }
   return n;
 }"""
 
@@ -167,7 +169,8 @@ def test_drag_zoom_every_plot_and_the_cursor_readout(tab: Any, server: Server,
     page.mouse.up()
     wait_live(page, "d.following === 'false'")
     page.wait_for_function(
-        "(b) => Number(document.querySelector('[data-panel=road]').dataset.xMin) !== b", arg=before[0][0])
+        "(b) => Number(document.querySelector('[data-panel=road]').dataset.xMin) !== b",
+        arg=before[0][0])
     after = x_ranges(page)
     assert len(set(after)) == 1, after  # every plot together
     lo, hi = after[0]
