@@ -363,7 +363,10 @@ export class LiveView {
   draw() {
     this.scheduled = false;
     if (!this.dirty || this.root.offsetParent === null) return; // hidden tab: draw when shown
-    if (this.hold && !this.forced) return;
+    if (this.hold && !this.forced) {
+      this.showKept(); // held: the picture stays, the samples are still kept
+      return;
+    }
     this.dirty = false;
     this.forced = false;
     const rec = this.record;
@@ -377,10 +380,15 @@ export class LiveView {
     const ds = this.root.dataset;
     ds.samples = String(Math.max(0, i1 - i0));
     ds.draws = String(this.draws);
-    ds.kept = String(rec.kept);
-    ds.firstIndex = String(rec.first);
-    ds.missing = String(rec.missing);
+    this.showKept();
     this.showFollowing();
+  }
+
+  showKept() {
+    const ds = this.root.dataset;
+    ds.kept = String(this.record.kept);
+    ds.firstIndex = String(this.record.first);
+    ds.missing = String(this.record.missing);
     this.updateNote();
   }
 
