@@ -21,6 +21,7 @@ import { LIVE_PANELS, scaleLabel, seriesUnit } from "./livepanels.js";
 import { LiveRecord } from "./liverecord.js";
 import { findOffScale, MAX_RUNS, offScaleText, visibleExtent } from "./livescale.js";
 import { BOTTOM_AXIS_PX, plotOptions, X_AXIS_PX } from "./liveplot.js";
+import { bindToolbar, noteText } from "./livetoolbar.js";
 import { LiveWindow } from "./livewindow.js";
 import { tick } from "./plots.js";
 import { pngButton } from "./pngexport.js";
@@ -230,12 +231,10 @@ export class LiveView {
   }
 
   /** Hooks for the toolbar: the window select, hold, Follow and the note on kept samples. */
-  bindToolbar({ window: select, hold, follow, note }) {
-    this.note = note;
-    this.follow = follow;
-    select.addEventListener("change", () => this.setWindow(select.value === "run" ? Infinity : Number(select.value)));
-    hold.addEventListener("change", () => this.setHold(hold.checked));
-    follow.addEventListener("click", () => this.followNow());
+  bindToolbar(els) {
+    this.note = els.note;
+    this.follow = els.follow;
+    bindToolbar(this, els);
     this.showFollowing();
   }
 
@@ -310,6 +309,11 @@ export class LiveView {
     this.root.dataset.run = String(this.runId);
     this.viewChanged();
     this.backfill.load(run.id);
+  }
+
+  /** The run drawn is no longer live (a hello without a run): fetch what the page missed. */
+  catchUp() {
+    if (this.runId !== null) this.backfill.load(this.runId, this.record.empty ? 0 : this.record.end);
   }
 
   setWindow(seconds) {
@@ -440,13 +444,7 @@ export class LiveView {
 
   updateNote() {
     if (this.note === null || this.rate === null) return;
-    const r = this.record;
-    const s = (n) => `${(n / this.rate).toFixed(1)} s`;
-    let text = r.empty ? "" : `kept ${s(r.kept)} from t = ${s(r.first)}`;
-    if (r.dropped > 0) text += ` (the oldest ${s(r.dropped)} dropped: at most ${s(r.maxSamples)} are kept)`;
-    const missing = r.nextMissing();
-    if (missing !== null) text += ` · fetching ${s(missing[1] - missing[0])} from the server…`;
-    if (this.hold) text += " · held";
+    const text = noteText(this.record, this.rate, this.hold);
     if (this.note.textContent !== text) this.note.textContent = text;
   }
 

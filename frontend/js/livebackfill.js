@@ -84,13 +84,18 @@ export class Backfill {
     this.fetched = 0; // samples received by backfill, for this page's life
   }
 
-  /** Every stored sample of the run, into the (empty) record: a run that ended. */
-  load(runId) {
+  /**
+   * The stored samples of the run from index `from` on, into the record: a run that ended
+   * (drawn whole: from 0), or the tail a page missed while away when its run ended.
+   */
+  load(runId, from = 0) {
+    if (this.busy) return;
     this.busy = true;
-    fetchFrames(runId, 0, null, (frame, channels) => this.write(runId, frame, channels))
+    fetchFrames(runId, from, null, (frame, channels) => this.write(runId, frame, channels))
       .catch((err) => console.warn("live backfill:", err.message))
       .finally(() => {
         this.busy = false;
+        this.start(runId); // and any hole
       });
   }
 

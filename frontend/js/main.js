@@ -134,7 +134,9 @@ async function showLastRun() {
   }
 }
 stream.on("hello", (msg) => {
-  if (!msg.run) showLastRun();
+  if (msg.run) return;
+  if (live.runId === null) showLastRun();
+  else live.catchUp(); // its end may have come while the page was away
 });
 
 // ---- the operator token, asked once when the server wants one

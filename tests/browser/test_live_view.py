@@ -6,10 +6,10 @@ a 3 s bump watched at a 2 s window and widened to 30 s draws the whole run; drag
 every plot's x range together and stops following; the cursor readout gives the CSV's
 values at the cursor's tick; the wheel scrolls back, double-click follows again; a fixed
 scale too small marks the trace off scale, "auto" fits it; a hidden series stays hidden
-after a reload; a page reloaded in the middle of a 16 s run ends with every sample of it,
-from index 0, none missing, and zoom and hold work while that run streams. Screenshots at 1280×800 and 1024×640 go to
-test-artifacts/live-*.png (look at them); the bottom panel's time axis must be inside the
-viewport at both sizes.
+after a reload; a page reloaded in the middle of a run ends with every sample of it (stopped
+from the page), from index 0, none missing, and zoom and hold work while it streams.
+Screenshots at 1280×800 and 1024×640 go to test-artifacts/live-*.png (look at them); the
+bottom panel's time axis must be inside the viewport at both sizes.
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ READOUT = "[data-testid=cursor-readout]"
 STATUS = "[data-testid=run-status]"
 SMALL = {"width": 1024, "height": 640}
 LARGE = {"width": 1280, "height": 800}
-SINE_16S = {"name": "sine-16s-live", "road": {"kind": "sine", "amplitude_m": 0.004,
+SINE_60S = {"name": "sine-60s-live", "road": {"kind": "sine", "amplitude_m": 0.004,
                                                 "frequency_hz": 1.0},
-            "duration_s": 16.0}
+            "duration_s": 60.0}
 RED_PIXELS_JS = """([selector, rows]) => {
   // red (#dc2626-like) pixels in the top `rows` device pixels of the plot area
   const canvas = document.querySelector(selector);
@@ -259,7 +259,7 @@ def test_a_hidden_series_stays_hidden_after_a_reload(tab: Any) -> None:
 def test_a_page_reloaded_mid_run_gets_the_whole_run(tab: Any, server: Server,
                                                     artifacts: Path) -> None:
     page = tab.page
-    r = server.post("/api/runs", json={"scenario": SINE_16S, "pace": "realtime"})
+    r = server.post("/api/runs", json={"scenario": SINE_60S, "pace": "realtime"})
     assert r.status_code == 201, r.text
     run_id = int(r.json()["id"])
     wait_live(page, "d.run === String(arg) && Number(d.kept) > 2500", run_id)
@@ -295,9 +295,10 @@ def test_a_page_reloaded_mid_run_gets_the_whole_run(tab: Any, server: Server,
     page.wait_for_function(
         "(b) => Number(document.querySelector('[data-panel=road]').dataset.xMax) > b",
         arg=held[0][1])
-    wait_status(page, "finished")
+    page.click("[data-testid=stop-run]")  # the end of the run, whenever it comes
+    wait_status(page, "stopped")
     stored = int(server.get(f"/api/runs/{run_id}").json()["n_samples"])
-    assert stored == 16001
+    assert stored > 5000
     wait_live(page, "Number(d.kept) === arg && d.missing === '0'", stored)
     assert live(page, "first-index") == "0"
     assert int(live(page, "samples")) == stored
@@ -308,7 +309,7 @@ def test_a_page_reloaded_mid_run_gets_the_whole_run(tab: Any, server: Server,
         page.mouse.move(box["x"] + frac * box["width"], box["y"] + box["height"] / 2)
         page.wait_for_function(
             f"(i) => Number(document.querySelector('{READOUT}').dataset.index) > i",
-            arg=int(frac * 16000) - 300)
+            arg=int(frac * stored) - stored // 50)
         index = int(str(page.get_attribute(READOUT, "data-index")))
         shown = float(str(page.get_attribute(f"{READOUT} [data-ch=zr]", "data-value")))
         assert np.float32(shown) == np.float32(table["zr"][index]), index
