@@ -18,7 +18,11 @@ seconds (30 s: the whole run stays in view, so every draw decimates a growing sp
 3. Chromium's main-thread counters over the run (CDP Performance.getMetrics: task, script,
    layout and style time): busy % and milliseconds per redraw, the figures that do not
    depend on how loaded the machine is;
-4. after the run: the kept samples and the samples drawn (`data-kept`, `data-samples`), which
+4. the draw alone: a page at the server's origin builds a LiveView, feeds it 30 s and then
+   30 min of synthetic 1 kHz samples (a sine per channel: timing only) and times 60 forced
+   redraws back to back (median and minimum, ms of script: decimation, uPlot's paths and
+   canvas calls; rasterising is the browser's, at the next frame);
+5. after the run: the kept samples and the samples drawn (`data-kept`, `data-samples`), which
    must equal the run's stored count.
 
 The goal is ≥ 50 frames per second during the run (a 60 Hz display gives at most 60 in
@@ -29,6 +33,7 @@ not a test: it prints the figures and exits 0 whatever they are.
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import tempfile
@@ -88,6 +93,50 @@ RUN_JS = """() => new Promise((resolve) => {
 })"""
 
 
+DRAW_PAGE = """<!doctype html><html><head><meta charset="utf-8">
+<link rel="stylesheet" href="vendor/uplot/uPlot.min.css">
+<link rel="stylesheet" href="css/dashboard.css">
+<link rel="stylesheet" href="css/live.css"></head><body><div class="content" style="width:950px">
+<div id="live-plot" class="live" data-testid="live-plot"></div></div>
+<script type="module">
+// the draw alone: a LiveView fed `seconds` of synthetic 1 kHz samples (timing only, no
+// physics: a sine per channel), then redrawn `repeats` times back to back
+import uPlot from "./vendor/uplot/uPlot.esm.js";
+import { LiveView } from "./js/live.js";
+const params = new URLSearchParams(location.search);
+const seconds = Number(params.get("seconds")), repeats = Number(params.get("repeats"));
+const view = new LiveView(document.getElementById("live-plot"), uPlot, { windowS: Infinity });
+view.configure({ run: { id: 1 }, channels: view.channels, rate_hz: 1000 });
+const n = 50;
+for (let i = 0; i < seconds * 1000; i += n) {
+  const channels = view.channels.map((_, c) => Float32Array.from({ length: n },
+    (_, j) => 0.01 * Math.sin(2 * Math.PI * (c + 1) * (i + j) / 1000)));
+  view.push({ runId: 1, firstIndex: i, nSamples: n, channels });
+}
+const times = [];
+for (let r = 0; r < repeats; r++) {
+  view.dirty = true;
+  view.forced = true;
+  const t0 = performance.now();
+  view.draw();
+  times.push(performance.now() - t0);
+}
+times.sort((a, b) => a - b);
+document.body.dataset.result = JSON.stringify({ median: times[times.length >> 1], min: times[0] });
+</script></body></html>"""
+
+
+def draw_cost(page: Any, url: str, seconds: int, repeats: int = 60) -> dict[str, float]:
+    """Milliseconds of script (decimation, uPlot's path and canvas calls) per redraw of the
+    five panels, whole-run span of `seconds` s at 1 kHz: median and minimum of `repeats`."""
+    page.route(f"{url}/live-draw-bench.html*",
+               lambda route: route.fulfill(body=DRAW_PAGE, content_type="text/html"))
+    page.goto(f"{url}/live-draw-bench.html?seconds={seconds}&repeats={repeats}")
+    page.wait_for_function("() => document.body.dataset.result !== undefined", timeout=120000)
+    result: dict[str, float] = json.loads(str(page.get_attribute("body", "data-result")))
+    return result
+
+
 def chromium() -> str:
     for name in ("chromium", "chromium-browser"):
         found = shutil.which(name)
@@ -143,6 +192,7 @@ def main() -> None:
         page.wait_for_timeout(300)
         kept = page.get_attribute(LIVE, "data-kept")
         drawn = page.get_attribute(LIVE, "data-samples")
+        costs = {s: draw_cost(page, server.url, s) for s in (30, 1800)}
         browser.close()
     print(f"live view benchmark: {args.duration:g} s realtime test at 1 kHz, window "
           f"{args.window}, 5 panels, 1280x800 headless Chromium (wall {wall:.1f} s)")
@@ -162,6 +212,10 @@ def main() -> None:
           f"layout and style")
     print(f"  after the run: kept {kept}, drawn {drawn}, stored {stored}; "
           f"page errors {len(errors)}")
+    for seconds, cost in costs.items():
+        print(f"  one redraw of the 5 panels alone, whole-run span of {seconds} s at 1 kHz "
+              f"(synthetic samples): median {cost['median']:.2f} ms, min {cost['min']:.2f} ms "
+              f"of script")
     print(f"  goal >= 50 frames/s during the run: "
           f"{'met' if run['fps'] >= 50 and run['drawsPerS'] >= 50 else 'NOT met'}")
 

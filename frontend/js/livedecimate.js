@@ -8,9 +8,9 @@
 // and each series gets its bucket's min and max (NaN ignored; NaN when the bucket has no
 // value) as two points, in the order they occur, at x = the bucket's first and last
 // sample's time. Every extreme of the data is drawn (a peak never disappears), and each
-// point is within one pixel column of where it belongs. A bucket is read through the
-// record's block summaries where it covers whole blocks, so a long span costs about
-// N / BLOCK reads per series, not N.
+// point is within one pixel column of where it belongs. Buckets of more than 4 blocks are
+// read through the record's block summaries where they cover whole blocks, so a long span
+// costs about N / BLOCK reads per series, not N; shorter ones in one plain pass.
 
 import { BLOCK, CHUNK } from "./liverecord.js";
 
@@ -103,10 +103,15 @@ export function decimate(rec, chans, show, i0, i1, cols, rate, x, ys) {
     x[2 * bk] = a / rate;
     x[2 * bk + 1] = (b - 1) / rate;
   }
+  const small = n < 4 * BLOCK * cols; // buckets of a few blocks at most: one plain scan
   for (let s = 0; s < chans.length; s++) {
     const c = chans[s];
     if (c < 0 || !show[s]) continue;
     const y = ys[s];
+    if (small) {
+      scanBuckets(rec, c, i0, n, cols, y);
+      continue;
+    }
     for (let bk = 0; bk < cols; bk++) {
       const a = i0 + Math.floor((bk * n) / cols);
       const b = i0 + Math.floor(((bk + 1) * n) / cols);
@@ -121,6 +126,42 @@ export function decimate(rec, chans, show, i0, i1, cols, rate, x, ys) {
     }
   }
   return 2 * cols;
+}
+
+/** The buckets' min/max points of channel c in one pass over its samples (short buckets). */
+function scanBuckets(rec, c, i0, n, cols, y) {
+  for (let bk = 0; bk < cols; bk++) {
+    const a = i0 + Math.floor((bk * n) / cols);
+    const b = i0 + Math.floor(((bk + 1) * n) / cols);
+    let lo = Infinity; // NaN compares false: no value is skipped by the tests themselves
+    let hi = -Infinity;
+    let loAt = -1;
+    let hiAt = -1;
+    for (let i = a; i < b;) {
+      const base = Math.floor(i / CHUNK) * CHUNK;
+      const stop = Math.min(b, base + CHUNK);
+      const chunk = rec.chunkOf(i);
+      if (chunk !== null) {
+        const arr = chunk.ys[c];
+        for (let j = i - base, e = stop - base; j < e; j++) {
+          const v = arr[j];
+          if (v < lo) { lo = v; loAt = j + base; }
+          if (v > hi) { hi = v; hiAt = j + base; }
+        }
+      }
+      i = stop;
+    }
+    if (loAt < 0) {
+      y[2 * bk] = NaN;
+      y[2 * bk + 1] = NaN;
+    } else if (loAt <= hiAt) {
+      y[2 * bk] = lo;
+      y[2 * bk + 1] = hi;
+    } else {
+      y[2 * bk] = hi;
+      y[2 * bk + 1] = lo;
+    }
+  }
 }
 
 /** A 1-2-5 step near `raw` (> 0). */
