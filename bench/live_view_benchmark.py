@@ -14,7 +14,9 @@ seconds (30 s: the whole run stays in view, so every draw decimates a growing sp
    started over REST; from its first sample to its end the page counts, in the page itself,
    requestAnimationFrame callbacks (their rate, and the 99th percentile and maximum of the
    interval between two), the live view's redraws (`data-draws` difference / elapsed) and
-   long tasks (PerformanceObserver "longtask", > 50 ms);
+   long tasks (PerformanceObserver "longtask", > 50 ms), and the stream's sample frames it
+   received (CDP Network.webSocketFrameReceived): the view redraws only when samples came,
+   so its redraws per second are at most the frames per second the server sends;
 3. Chromium's main-thread counters over the run (CDP Performance.getMetrics: task, script,
    layout and style time): busy % and milliseconds per redraw, the figures that do not
    depend on how loaded the machine is;
@@ -182,9 +184,14 @@ def main() -> None:
             f"Number(document.querySelector('{LIVE}').dataset.kept) > 0", arg=run_id)
         cdp = page.context.new_cdp_session(page)
         cdp.send("Performance.enable")
+        cdp.send("Network.enable")
+        binary = [0]  # the stream's sample frames the page receives (WebSocket opcode 2)
+        cdp.on("Network.webSocketFrameReceived",
+               lambda e: binary.__setitem__(0, binary[0] + (e["response"]["opcode"] == 2)))
         before = metrics(cdp)
         run: dict[str, Any] = page.evaluate(RUN_JS)
         after = metrics(cdp)
+        frames_in = binary[0]
         wall = time.monotonic() - started
         stored = int(server.get(f"/api/runs/{run_id}").json()["n_samples"])
         page.wait_for_function(
@@ -204,6 +211,8 @@ def main() -> None:
     busy = {k: after[k] - before[k] for k in ("TaskDuration", "ScriptDuration",
                                                "LayoutDuration", "RecalcStyleDuration")}
     draws = max(1, int(run["draws"]))
+    print(f"  stream frames received during the run: {frames_in / run['seconds']:.1f}/s "
+          f"(a redraw needs new samples: redraws/s is at most this)")
     share = 100 * busy["TaskDuration"] / run["seconds"]
     print(f"  page main thread during the run: busy {share:.0f} % of the time;"
           f" per redraw {1000 * busy['TaskDuration'] / draws:.2f} ms of tasks, "

@@ -21,48 +21,48 @@ const scratch = new Float64Array(4);
  * maxIndex]; NaN, −1 when none of them holds a value.
  */
 export function minMax(rec, c, a, b, out = scratch) {
-  let lo = NaN;
-  let hi = NaN;
+  let lo = Infinity; // NaN compares false: a sample or block without value is skipped
+  let hi = -Infinity;
   let loAt = -1;
   let hiAt = -1;
-  let i = a;
-  while (i < b) {
-    const k = Math.floor(i / CHUNK);
-    const base = k * CHUNK;
+  for (let i = a; i < b;) {
+    const base = Math.floor(i / CHUNK) * CHUNK;
     const stop = Math.min(b, base + CHUNK);
     const s = rec.chunkOf(i);
-    if (s === null) {
-      i = stop;
-      continue;
-    }
-    const y = s.ys[c];
-    let off = i - base;
-    const offStop = stop - base;
-    while (off < offStop) {
-      if (off % BLOCK === 0 && off + BLOCK <= offStop) {
-        // a whole block: its summary
-        const blk = off / BLOCK;
-        const bl = s.bmin[c][blk];
-        if (bl === bl) {
-          if (!(bl >= lo)) { lo = bl; loAt = base + off + s.bminAt[c][blk]; }
-          const bh = s.bmax[c][blk];
-          if (!(bh <= hi)) { hi = bh; hiAt = base + off + s.bmaxAt[c][blk]; }
+    if (s !== null) {
+      const y = s.ys[c];
+      const from = i - base;
+      const to = stop - base;
+      // whole blocks inside [from, to): their summaries; the samples before and after them
+      const b0 = Math.ceil(from / BLOCK);
+      const b1 = Math.floor(to / BLOCK);
+      const rawEnd = b0 < b1 ? b0 * BLOCK : to;
+      for (let j = from; j < rawEnd; j++) {
+        const v = y[j];
+        if (v < lo) { lo = v; loAt = base + j; }
+        if (v > hi) { hi = v; hiAt = base + j; }
+      }
+      if (b0 < b1) {
+        const bmin = s.bmin[c];
+        const bmax = s.bmax[c];
+        for (let k = b0; k < b1; k++) {
+          const l = bmin[k];
+          if (l < lo) { lo = l; loAt = base + k * BLOCK + s.bminAt[c][k]; }
+          const h = bmax[k];
+          if (h > hi) { hi = h; hiAt = base + k * BLOCK + s.bmaxAt[c][k]; }
         }
-        off += BLOCK;
-      } else {
-        const v = y[off];
-        if (v === v) {
-          if (!(v >= lo)) { lo = v; loAt = base + off; }
-          if (!(v <= hi)) { hi = v; hiAt = base + off; }
+        for (let j = b1 * BLOCK; j < to; j++) {
+          const v = y[j];
+          if (v < lo) { lo = v; loAt = base + j; }
+          if (v > hi) { hi = v; hiAt = base + j; }
         }
-        off += 1;
       }
     }
     i = stop;
   }
-  out[0] = lo;
+  out[0] = loAt < 0 ? NaN : lo;
   out[1] = loAt;
-  out[2] = hi;
+  out[2] = hiAt < 0 ? NaN : hi;
   out[3] = hiAt;
   return out;
 }
