@@ -17,7 +17,7 @@ import { el } from "./dom.js";
 import { CursorReadout } from "./livecursor.js";
 import { Backfill } from "./livebackfill.js";
 import { decimate, niceRange } from "./livedecimate.js";
-import { LIVE_PANELS, scaleLabel, seriesUnit } from "./livepanels.js";
+import { LIVE_PANELS, loadHidden, saveHidden, scaleLabel, seriesUnit } from "./livepanels.js";
 import { LiveRecord } from "./liverecord.js";
 import { findOffScale, MAX_RUNS, offScaleText, visibleExtent } from "./livescale.js";
 import { BOTTOM_AXIS_PX, plotOptions, X_AXIS_PX } from "./liveplot.js";
@@ -28,20 +28,10 @@ import { pngButton } from "./pngexport.js";
 
 export { LIVE_PANELS };
 
-const HIDDEN_KEY = "quartercar.live.hidden";
 const HEAD_PX = 22;
 const MIN_PLOT_PX = 56;
-const WHEEL_PAN = 0.1; // of the span, per wheel notch
+const WHEEL_PAN = 0.1; // of the span, per wheel notch (back: wheel up)
 const WHEEL_ZOOM = 0.8;
-
-function loadHidden() {
-  try {
-    const v = JSON.parse(localStorage.getItem(HIDDEN_KEY) ?? "[]");
-    return new Set(Array.isArray(v) ? v.map(String) : []);
-  } catch {
-    return new Set();
-  }
-}
 
 export class LiveView {
   /**
@@ -160,12 +150,14 @@ export class LiveView {
       if (this.rate === null || this.record.empty) return;
       e.preventDefault();
       const [tFirst, tLast] = this.span();
-      const notch = Math.sign(e.deltaY || e.deltaX);
+      // notches: a mouse wheel's click is 100 px (or 3 lines); a touchpad sends fractions
+      const delta = e.deltaY || e.deltaX;
+      const notches = Math.max(-5, Math.min(5, e.deltaMode === 1 ? delta / 3 : delta / 100));
       if (e.ctrlKey || e.metaKey) {
         const t = panel.u.posToVal(e.offsetX, "x");
-        this.win.zoomAt(t, notch > 0 ? 1 / WHEEL_ZOOM : WHEEL_ZOOM, tFirst, tLast);
+        this.win.zoomAt(t, WHEEL_ZOOM ** -notches, tFirst, tLast);
       } else {
-        this.win.pan(notch * WHEEL_PAN, tFirst, tLast);
+        this.win.pan(notches * WHEEL_PAN, tFirst, tLast);
       }
       this.viewChanged();
     }, { passive: false });
@@ -218,11 +210,7 @@ export class LiveView {
     const ch = panel.spec.series[i].ch;
     if (panel.show[i]) this.hidden.delete(ch);
     else this.hidden.add(ch);
-    try {
-      localStorage.setItem(HIDDEN_KEY, JSON.stringify([...this.hidden]));
-    } catch {
-      // storage refused (private mode): shown or hidden for this page only
-    }
+    saveHidden(this.hidden);
     panel.keys[i].setAttribute("aria-pressed", String(panel.show[i]));
     panel.u?.setSeries(i + 1, { show: panel.show[i] });
     panel.grown = {};

@@ -4,7 +4,10 @@
 // drawn on it. A fixed scale is a half-range in the channel's own unit (± value), the default
 // marked by `scale`; every panel also has "auto" (livedecimate.js niceRange). A series may
 // carry its own unit and display factor (the coil panel: volts on the left axis, amps on
-// the right); `limit` names the GET /api/params limit drawn as a dashed line.
+// the right); `limit` names the GET /api/params limit drawn as a dashed line. The channels
+// the operator hid are kept in localStorage under HIDDEN_KEY (a JSON list of names).
+
+export const HIDDEN_KEY = "quartercar.live.hidden";
 
 export const LIVE_PANELS = [
   {
@@ -57,4 +60,22 @@ export function seriesUnit(p, s) {
 export function scaleLabel(panel, s, tick) {
   if (Array.isArray(s)) return `±${s[0]} V / ±${s[1]} A`;
   return `±${tick(s * panel.display)} ${panel.unit}`;
+}
+
+/** The channels hidden on this browser (a Set of names). */
+export function loadHidden() {
+  try {
+    const v = JSON.parse(localStorage.getItem(HIDDEN_KEY) ?? "[]");
+    return new Set(Array.isArray(v) ? v.map(String) : []);
+  } catch {
+    return new Set();
+  }
+}
+
+export function saveHidden(hidden) {
+  try {
+    localStorage.setItem(HIDDEN_KEY, JSON.stringify([...hidden]));
+  } catch {
+    // storage refused (private mode): shown or hidden for this page only
+  }
 }
