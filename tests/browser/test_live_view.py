@@ -214,7 +214,7 @@ def test_drag_zoom_every_plot_and_the_cursor_readout(tab: Any, server: Server,
     assert tab.errors == []
 
 
-def test_off_scale_marker_and_auto_scale(tab: Any, server: Server) -> None:
+def test_off_scale_marker_and_auto_scale(tab: Any, server: Server, artifacts: Path) -> None:
     page = tab.page
     road = f"{LIVE} [data-panel=road]"
     page.select_option(f"{road} [data-testid=live-scale]", label="±5 mm")  # the bump is 20 mm
@@ -222,6 +222,7 @@ def test_off_scale_marker_and_auto_scale(tab: Any, server: Server) -> None:
         f"() => document.querySelector('{road} [data-testid=off-scale]').textContent.includes('▲')")
     assert "off scale" in str(page.text_content(f"{road} [data-testid=off-scale]"))
     assert page.evaluate(RED_PIXELS_JS, [f"{road} canvas", 20]) > 20  # the marks at the top
+    page.screenshot(path=str(artifacts / "live-off-scale-1280x800.png"))
     page.select_option(f"{road} [data-testid=live-scale]", "auto")
     page.wait_for_function(
         f"() => document.querySelector('{road} [data-testid=off-scale]').textContent === ''")
