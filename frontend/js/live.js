@@ -407,7 +407,8 @@ export class LiveView {
     p.u.batch(() => {
       p.u.setData(p.data, false);
       p.u.setScale("x", { min: x0, max: x1 });
-      for (const key of Object.keys(p.ranges)) p.u.setScale(key, { min: p.ranges[key][0], max: p.ranges[key][1] });
+      p.u.setScale("y", { min: p.ranges.y[0], max: p.ranges.y[1] });
+      if (p.ranges.amps) p.u.setScale("amps", { min: p.ranges.amps[0], max: p.ranges.amps[1] });
     });
     p.box.dataset.xMin = String(p.u.scales.x.min);
     p.box.dataset.xMax = String(p.u.scales.x.max);

@@ -20,15 +20,16 @@ const RED = "#dc2626";
 export function visibleExtent(panel, key, n, out) {
   let lo = Infinity;
   let hi = -Infinity;
-  panel.spec.series.forEach((s, i) => {
-    if (!panel.show[i] || (s.scale ?? "y") !== key) return;
+  const series = panel.spec.series;
+  for (let i = 0; i < series.length; i++) {
+    if (!panel.show[i] || (series[i].scale ?? "y") !== key) continue;
     const y = panel.ys[i];
     for (let j = 0; j < n; j++) {
       const v = y[j];
       if (v < lo) lo = v;
       if (v > hi) hi = v;
     }
-  });
+  }
   out[0] = lo === Infinity ? NaN : lo;
   out[1] = hi === -Infinity ? NaN : hi;
   return out;
@@ -42,9 +43,12 @@ export function visibleExtent(panel, key, n, out) {
 export function findOffScale(panel, n, ranges) {
   let count = 0;
   const off = panel.off;
-  panel.spec.series.forEach((s, i) => {
-    if (!panel.show[i]) return;
-    const [lo, hi] = ranges[s.scale ?? "y"];
+  const series = panel.spec.series;
+  for (let i = 0; i < series.length; i++) {
+    if (!panel.show[i]) continue;
+    const range = ranges[series[i].scale ?? "y"];
+    const lo = range[0];
+    const hi = range[1];
     const y = panel.ys[i];
     let dir = 0;
     let start = 0;
@@ -63,7 +67,7 @@ export function findOffScale(panel, n, ranges) {
         start = j;
       }
     }
-  });
+  }
   return count;
 }
 
@@ -105,6 +109,7 @@ export function drawOffScale(u, panel) {
 
 /** The head text for the runs found: "off scale: label ▲, label ▼", or "". */
 export function offScaleText(panel) {
+  if (panel.offCount === 0) return ""; // the common case: nothing allocated
   const seen = new Set();
   const parts = [];
   for (let r = 0; r < panel.offCount; r++) {
