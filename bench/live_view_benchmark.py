@@ -27,8 +27,10 @@ seconds (30 s: the whole run stays in view, so every draw decimates a growing sp
 5. after the run: the kept samples and the samples drawn (`data-kept`, `data-samples`), which
    must equal the run's stored count.
 
-The goal is ≥ 50 frames per second during the run (a 60 Hz display gives at most 60 in
-headless Chromium); the idle reference says what this machine gives at all. A benchmark,
+The goal is ≥ 50 frames per second during the run (requestAnimationFrame callbacks: the
+page keeps up with the display; headless Chromium gives at most 60); the idle reference
+says what this machine gives at all. The redraws per second cannot exceed the stream's
+frames per second (about 40 at 1 kHz), since a redraw needs new samples. A benchmark,
 not a test: it prints the figures and exits 0 whatever they are.
 """
 
@@ -225,8 +227,11 @@ def main() -> None:
         print(f"  one redraw of the 5 panels alone, whole-run span of {seconds} s at 1 kHz "
               f"(synthetic samples): median {cost['median']:.2f} ms, min {cost['min']:.2f} ms "
               f"of script")
+    incoming = frames_in / run["seconds"]
     print(f"  goal >= 50 frames/s during the run: "
-          f"{'met' if run['fps'] >= 50 and run['drawsPerS'] >= 50 else 'NOT met'}")
+          f"{'met' if run['fps'] >= 50 else 'NOT met'} ({run['fps']:.1f}/s); the view redrew "
+          f"for {100 * run['drawsPerS'] / max(incoming, 1e-9):.0f} % of the stream frames "
+          f"(several frames within one animation frame make one redraw)")
 
 
 if __name__ == "__main__":
