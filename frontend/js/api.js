@@ -57,7 +57,7 @@ export function requestToken() {
   return pendingToken;
 }
 
-async function call(method, path, body, retried = false) {
+export async function call(method, path, body, retried = false) {
   const init = { method, credentials: "same-origin", headers: {} };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";

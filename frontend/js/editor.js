@@ -1,68 +1,22 @@
-// The scenario editor: a form over one scenario object of the docs/physics.md §15
-// shape (road, controller, actuator, plant, duration, rate). It knows the keys, units and
-// a starting value for each kind, and nothing else: every check is the server's, whose 422
-// entries (loc, msg) are shown next to the field they name.
+// The scenario editor: a form over one scenario object of the docs/physics.md §15 shape
+// (name, road, controller, actuator, plant, duration, rate). The kinds, keys, units and
+// starting values are roadfields.js's; the samples field is samplesfield.js's. Every check
+// of a value is the server's: its 422 entries (loc, msg) are shown next to the field they
+// name. The editor's own problems are only those of reading pasted samples ("line N: …").
+//
+// The name: a scenario loaded from a preset keeps the preset's name until it is edited; then
+// it becomes "<preset>-edited" (autoName), unless the user typed a name of their own.
 
 import { el } from "./dom.js";
+import {
+  choice, COIL_START, CONTROLLER_START, CONTROLLER_WAVE, int, NEEDS_COIL, num, PID_FIELDS,
+  ROAD_KINDS, roadStart, WEIGHT_SETS, waveKinds, waveStart,
+} from "./roadfields.js";
+import { samplesField } from "./samplesfield.js";
 
-const num = (key, label, unit, hint) => ({ key, label, unit, type: "number", hint });
-const int = (key, label, hint) => ({ key, label, unit: "", type: "int", hint });
-const choice = (key, label, options) => ({ key, label, unit: "", type: "select", options });
-const samples = (valueKey, unit) => ({ key: "t_s", valueKey, label: "samples", unit, type: "samples" });
-
-/** Waveform shapes (physics.md section 8) with the amplitude unit u: m, N or V. */
-function waveKinds(u) {
-  const valueKey = u === "m" ? "zr_m" : `values_${u}`;
-  return {
-    sine: [num(`amplitude_${u}`, "amplitude", u), num("frequency_hz", "frequency", "Hz"), num("start_s", "start", "s", "0")],
-    step: [num(`height_${u}`, "height", u), num("start_s", "start", "s", "0"), num("rise_s", "rise time", "s", "0.01")],
-    bump: [num(`height_${u}`, "height", u), num("length_m", "length", "m", "0.30"), num("speed_mps", "speed", "m/s", "20"), num("start_s", "start", "s", "0.5")],
-    samples: [samples(valueKey, u)],
-  };
-}
-
-const ROAD_KINDS = {
-  bump: [num("height_m", "height", "m", "0.02"), num("length_m", "length", "m", "0.30"), num("speed_mps", "speed", "m/s", "20"), num("start_s", "start", "s", "0.5")],
-  sine: [num("amplitude_m", "amplitude", "m"), num("frequency_hz", "frequency", "Hz"), num("start_s", "start", "s", "0")],
-  step: [num("height_m", "height", "m"), num("start_s", "start", "s", "0"), num("rise_s", "rise time", "s", "0.01")],
-  chirp: [num("amplitude_m", "amplitude", "m"), num("f0_hz", "start frequency f0", "Hz"), num("f1_hz", "end frequency f1", "Hz"), num("start_s", "start", "s", "0")],
-  iso8608: [choice("road_class", "ISO 8608 class", ["A", "B", "C", "D", "E", "F", "G", "H"]), num("speed_mps", "speed", "m/s"), int("seed", "seed", "0")],
-  samples: [samples("zr_m", "m")],
-};
-
-/** A starting object when the user picks a kind (the editor's suggestion, not a default of the server). */
-const ROAD_START = {
-  bump: { height_m: 0.02, length_m: 0.3, speed_mps: 20, start_s: 0.5 },
-  sine: { amplitude_m: 0.002, frequency_hz: 15 },
-  step: { height_m: 0.01, start_s: 0.5 },
-  chirp: { amplitude_m: 0.002, f0_hz: 0.5, f1_hz: 20 },
-  iso8608: { road_class: "C", speed_mps: 20, seed: 0 },
-  samples: { t_s: [0, 1], zr_m: [0, 0] },
-};
-
-function waveStart(kind, u) {
-  const value = u === "m" ? 0.01 : u === "N" ? 20 : 14;
-  const valueKey = u === "m" ? "zr_m" : `values_${u}`;
-  return {
-    sine: { [`amplitude_${u}`]: value, frequency_hz: u === "V" ? 0.1 : 0.5 },
-    step: { [`height_${u}`]: value, start_s: 0.5 },
-    bump: { [`height_${u}`]: value, length_m: 0.3, speed_mps: 20, start_s: 0.5 },
-    samples: { t_s: [0, 1], [valueKey]: [0, 0] },
-  }[kind];
-}
-
-const PID_FIELDS = (unit) => [num("kp", "kp", `V/${unit}`), num("ki", "ki", `V/(${unit}·s)`), num("kd", "kd", `V·s/${unit}`)];
-
-const CONTROLLER_START = {
-  passive: {},
-  lqr: { weights: "ride-moderate" },
-  skyhook: { c_sky_Nspm: 120 },
-  force_pid: { reference: { kind: "sine", ...waveStart("sine", "N") } },
-  position_pid: { reference: { kind: "sine", ...waveStart("sine", "m") }, gains: { kp: 600, ki: 3000, kd: 20 } },
-  open_loop: { voltage: { kind: "sine", ...waveStart("sine", "V") } },
-};
-const NEEDS_COIL = new Set(["force_pid", "position_pid", "open_loop"]);
-export const WEIGHT_SETS = ["ride-heavy", "ride-moderate", "road-holding"];
+export { WEIGHT_SETS };
+/** sim/scenario.py MAX_NAME_CHARS */
+export const MAX_NAME_CHARS = 200;
 
 function parts(path) {
   return path.split(".").flatMap((p) => {
@@ -71,7 +25,7 @@ function parts(path) {
   });
 }
 
-function getPath(obj, path) {
+export function getPath(obj, path) {
   let cur = obj;
   for (const p of parts(path)) {
     if (cur === null || typeof cur !== "object") return undefined;
@@ -100,20 +54,9 @@ function readNumber(input) {
   return Number.isFinite(v) ? v : s; // a non-number goes as typed: the server names the field
 }
 
-/** Two numbers per line (t_s, value), separated by commas, semicolons or spaces; other lines skipped. */
-export function parseSamples(text) {
-  const t = [];
-  const v = [];
-  for (const line of text.split(/\r?\n/)) {
-    const cells = line.trim().split(/[\s,;]+/);
-    if (cells.length < 2) continue;
-    const a = Number(cells[0]);
-    const b = Number(cells[1]);
-    if (cells[0] === "" || !Number.isFinite(a) || !Number.isFinite(b)) continue;
-    t.push(a);
-    v.push(b);
-  }
-  return { t, v };
+/** A fresh random seed, 0 to 2³² − 1 (iso8608 takes 0 to 2⁶³ − 1). */
+function newSeed() {
+  return crypto.getRandomValues(new Uint32Array(1))[0];
 }
 
 export class ScenarioEditor {
@@ -123,10 +66,18 @@ export class ScenarioEditor {
     this.scenario = {};
     this.errorTargets = new Map();
     this.inputs = new Map();
+    this.problems = new Map(); // path -> the editor's own problem (a samples parse)
+    this.baseName = null; // the preset's name, or null
+    this.nameTyped = false;
   }
 
-  load(scenario) {
+  /** Show `scenario`; `baseName` is the preset it comes from (its name until edited). */
+  load(scenario, baseName = null) {
     this.scenario = structuredClone(scenario);
+    this.baseName = baseName;
+    this.nameTyped = false;
+    if (baseName !== null) this.scenario.name = baseName;
+    this.problems.clear();
     this.render();
   }
 
@@ -134,8 +85,24 @@ export class ScenarioEditor {
     return structuredClone(this.scenario);
   }
 
+  /** The name an edit gives: "<preset>-edited", cut to MAX_NAME_CHARS. */
+  autoName() {
+    return `${(this.baseName ?? "test").slice(0, MAX_NAME_CHARS - 7)}-edited`;
+  }
+
   edited() {
+    if (!this.nameTyped && this.baseName !== null && this.scenario.name !== this.autoName()) {
+      this.scenario.name = this.autoName();
+      const input = this.inputs.get("name");
+      if (input) input.value = this.scenario.name;
+    }
     this.onEdit();
+  }
+
+  /** The first problem the editor itself found (a samples text it could not read), or null. */
+  firstProblem() {
+    for (const [path, msg] of this.problems) return { path, msg };
+    return null;
   }
 
   render() {
@@ -143,23 +110,21 @@ export class ScenarioEditor {
     this.inputs.clear();
     const s = this.scenario;
     const general = this.fieldset("Test", [
-      this.field("name", { key: "name", label: "name", unit: "", type: "text" }),
+      this.nameField(),
       this.field("duration_s", num("duration_s", "duration", "s", "3")),
       this.field("control_rate_hz", num("control_rate_hz", "control rate", "Hz", "1000")),
       this.field("plant", choice("plant", "plant model", ["nonlinear", "linear"])),
       this.field("seed", int("seed", "sensor noise seed", "0")),
     ]);
-    const roadKind = s.road?.kind ?? "bump";
+    const roadKind = s.road?.kind in ROAD_KINDS ? s.road.kind : "bump";
     const road = this.fieldset("Road", [
-      this.kindSelect("road", "road kind", Object.keys(ROAD_KINDS), roadKind, (kind) => ({ kind, ...ROAD_START[kind] })),
+      this.kindSelect("road", "road kind", Object.keys(ROAD_KINDS), roadKind, (kind) => roadStart(kind)),
       ...ROAD_KINDS[roadKind].map((f) => this.field(`road.${f.key}`, f)),
     ]);
     const ctl = s.controller?.kind ?? "passive";
     const controller = this.fieldset("Controller", [
       this.kindSelect("controller", "controller", Object.keys(CONTROLLER_START), ctl, (kind) => {
-        if (NEEDS_COIL.has(kind) && this.scenario.actuator?.kind !== "voice_coil") {
-          this.scenario.actuator = { kind: "voice_coil", force_pid: { kp: 0.4, ki: 40, kd: 0 } };
-        }
+        if (NEEDS_COIL.has(kind) && this.scenario.actuator?.kind !== "voice_coil") this.scenario.actuator = structuredClone(COIL_START);
         return { kind, ...structuredClone(CONTROLLER_START[kind]) };
       }),
       ...this.controllerFields(ctl),
@@ -167,7 +132,7 @@ export class ScenarioEditor {
     const act = s.actuator?.kind ?? "ideal";
     const actuator = this.fieldset("Actuator", [
       this.kindSelect("actuator", "actuator", ["ideal", "voice_coil"], act, (kind) => (
-        kind === "ideal" ? { kind } : { kind, force_pid: { kp: 0.4, ki: 40, kd: 0 } })),
+        kind === "ideal" ? { kind } : structuredClone(COIL_START))),
       ...(act === "ideal"
         ? [this.field("actuator.force_limit_N", num("force_limit_N", "force limit (clip)", "N", "none"))]
         : [
@@ -175,9 +140,26 @@ export class ScenarioEditor {
           this.field("actuator.filter_hz", num("filter_hz", "load-cell low-pass", "Hz", "none")),
         ]),
     ]);
-    const general_error = el("div", { class: "error", "data-error-for": "", role: "alert" });
-    this.errorTargets.set("", general_error);
-    this.form.replaceChildren(general, road, controller, actuator, general_error);
+    const generalError = el("div", { class: "error", "data-error-for": "", role: "alert" });
+    this.errorTargets.set("", generalError);
+    this.form.replaceChildren(general, road, controller, actuator, generalError);
+  }
+
+  nameField() {
+    const id = "sc-name";
+    const err = this.errorBox(id, "name");
+    const input = el("input", {
+      id, type: "text", maxlength: String(MAX_NAME_CHARS), "data-path": "name", "data-testid": "scenario-name",
+      "aria-describedby": err.id, autocomplete: "off",
+    });
+    input.value = this.scenario.name ?? "";
+    input.placeholder = this.baseName !== null ? this.autoName() : "test (default)";
+    input.addEventListener("input", () => {
+      this.nameTyped = input.value !== "";
+      this.set("name", input.value === "" ? (this.baseName !== null ? this.autoName() : undefined) : input.value);
+    });
+    this.inputs.set("name", input);
+    return el("div", { class: "field" }, el("label", { for: id, text: "name" }), input, err);
   }
 
   controllerFields(kind) {
@@ -204,13 +186,11 @@ export class ScenarioEditor {
         this.stateSelect()];
     }
     if (kind === "skyhook") return [this.field("controller.c_sky_Nspm", num("c_sky_Nspm", "skyhook damping", "N·s/m", "120")), this.stateSelect()];
-    if (kind === "force_pid") return this.waveFields("controller.reference", "force reference", "N");
-    if (kind === "position_pid") {
-      return [...this.waveFields("controller.reference", "position reference", "m"),
-        ...PID_FIELDS("m").map((f) => this.field(`controller.gains.${f.key}`, { ...f, label: `position loop ${f.label}` }))];
-    }
-    if (kind === "open_loop") return this.waveFields("controller.voltage", "coil voltage", "V");
-    return [];
+    const wave = CONTROLLER_WAVE[kind];
+    if (!wave) return [];
+    const fields = this.waveFields(`controller.${wave.key}`, wave.label, wave.unit);
+    if (kind !== "position_pid") return fields;
+    return [...fields, ...PID_FIELDS("m").map((f) => this.field(`controller.gains.${f.key}`, { ...f, label: `position loop ${f.label}` }))];
   }
 
   waveFields(path, label, unit) {
@@ -218,8 +198,8 @@ export class ScenarioEditor {
     const w = getPath(this.scenario, path) ?? {};
     const kind = w.kind in kinds ? w.kind : "sine";
     return [
-      this.kindSelect(path, label, Object.keys(kinds), kind, (k) => ({ kind: k, ...waveStart(k, unit) })),
-      ...kinds[kind].map((f) => this.field(`${path}.${f.key}`, f, f.valueKey ? `${path}.${f.valueKey}` : null)),
+      this.kindSelect(path, label, Object.keys(kinds), kind, (k) => waveStart(k, unit)),
+      ...kinds[kind].map((f) => this.field(`${path}.${f.key}`, f)),
     ];
   }
 
@@ -238,8 +218,10 @@ export class ScenarioEditor {
     const fullPath = `${path}.kind`;
     return this.plainSelect(`sc-${path}-kind`.replace(/\W+/g, "-"), label, kinds.map((k) => [k, k]), current, (kind) => {
       setPath(this.scenario, path, make(kind));
+      for (const p of [...this.problems.keys()]) if (p.startsWith(`${path}.`)) this.problems.delete(p);
       this.edited();
       this.render();
+      this.inputs.get(fullPath)?.focus();
     }, fullPath);
   }
 
@@ -275,11 +257,18 @@ export class ScenarioEditor {
     return el("div", { class: "field" }, el("label", { for: id, text: label }), select, err);
   }
 
-  field(path, def, valuePath = null) {
+  /**
+   * The field of `def` at `path` (e.g. "road.height_m"). A samples field (def.valueKey)
+   * owns two keys, t_s and the values beside it ("road.zr_m"): both are derived from the
+   * one definition here, so no caller can leave the second out.
+   */
+  field(path, def) {
     const id = `sc-${path}`.replace(/\W+/g, "-");
+    if (def.type === "samples") return this.samplesFieldAt(id, path, def);
     const label = el("label", { for: id }, def.label, def.unit ? el("span", { class: "unit", text: ` [${def.unit}]` }) : "");
-    const err = this.errorBox(id, path, ...(valuePath ? [valuePath] : []));
+    const err = this.errorBox(id, path);
     let input;
+    let extra = null;
     if (def.type === "select") {
       input = el("select", { id });
       const cur = getPath(this.scenario, path) ?? def.options[0];
@@ -289,35 +278,55 @@ export class ScenarioEditor {
         input.append(opt);
       }
       input.addEventListener("change", () => this.set(path, input.value));
-    } else if (def.type === "samples") {
-      const t = getPath(this.scenario, path) ?? [];
-      const count = el("span", { class: "hint", text: `${Array.isArray(t) ? t.length : 0} points` });
-      input = el("input", { id, type: "file", accept: ".csv,.txt,text/csv,text/plain" });
-      input.addEventListener("change", async () => {
-        const file = input.files?.[0];
-        if (!file) return;
-        const { t: ts, v } = parseSamples(await file.text());
-        this.set(path, ts);
-        this.set(valuePath, v);
-        count.textContent = `${ts.length} points from ${file.name}`;
-      });
-      label.replaceChildren(`samples: t_s [s], ${valuePath.split(".").pop()} (a file of two columns)`);
-      input.setAttribute("aria-describedby", err.id);
-      input.dataset.path = path;
-      this.inputs.set(path, input);
-      return el("div", { class: "field samples" }, label, count, input, err);
     } else {
-      input = el("input", { id, type: def.type === "text" ? "text" : "number", step: def.type === "int" ? "1" : "any" });
-      if (def.type === "text") input.setAttribute("maxlength", "200");
+      input = el("input", { id, type: "number", step: def.type === "number" ? "any" : "1" });
       const v = getPath(this.scenario, path);
       input.value = v === undefined || v === null ? "" : String(v);
       if (def.hint) input.placeholder = def.hint === "none" ? "none" : `${def.hint} (default)`;
-      input.addEventListener("input", () => this.set(path, def.type === "text" ? (input.value || undefined) : readNumber(input)));
+      input.addEventListener("input", () => this.set(path, readNumber(input)));
+      if (def.type === "seed") {
+        extra = el("button", { type: "button", class: "small", "data-testid": "new-seed", text: "new seed", title: "a fresh random seed: another road of the same class" });
+        extra.addEventListener("click", () => {
+          input.value = String(newSeed());
+          this.set(path, Number(input.value));
+        });
+      }
     }
     input.dataset.path = path;
     input.setAttribute("aria-describedby", err.id);
     this.inputs.set(path, input);
-    return el("div", { class: "field" }, label, input, err);
+    const control = extra ? el("div", { class: "with-button" }, input, extra) : input;
+    return el("div", { class: "field" }, label, control, err);
+  }
+
+  samplesFieldAt(id, path, def) {
+    const parent = path.slice(0, path.lastIndexOf("."));
+    const valuePath = `${parent}.${def.valueKey}`;
+    const err = this.errorBox(id, path, valuePath);
+    const { area, node } = samplesField({
+      id, valueKey: def.valueKey, unit: def.unit, errorBox: err,
+      current: { t: getPath(this.scenario, path), v: getPath(this.scenario, valuePath) },
+      onPoints: (t, v) => {
+        setPath(this.scenario, path, t);
+        setPath(this.scenario, valuePath, v);
+        this.clearError(path);
+        this.edited();
+      },
+      onProblem: (msg) => {
+        if (msg) {
+          this.problems.set(path, msg);
+          err.textContent = msg;
+          area.setAttribute("aria-invalid", "true");
+        } else {
+          this.problems.delete(path);
+          this.clearError(path);
+        }
+      },
+    });
+    area.dataset.path = path;
+    this.inputs.set(path, area);
+    this.inputs.set(valuePath, area);
+    return node;
   }
 
   set(path, value) {
@@ -335,23 +344,37 @@ export class ScenarioEditor {
   clearErrors() {
     for (const box of this.errorTargets.values()) box.textContent = "";
     for (const input of this.inputs.values()) input.removeAttribute("aria-invalid");
+    for (const [path, msg] of this.problems) {
+      this.errorTargets.get(path).textContent = msg;
+      this.inputs.get(path)?.setAttribute("aria-invalid", "true");
+    }
+  }
+
+  /** The shown field a 422 path belongs to: itself, without a list index, or a parent. */
+  targetOf(path) {
+    let p = path.startsWith("scenario.") ? path.slice("scenario.".length) : path;
+    while (p !== "" && !this.errorTargets.has(p)) {
+      const bare = p.replace(/\[\d+\]$/, "");
+      if (bare !== p) p = bare;
+      else p = p.includes(".") ? p.slice(0, p.lastIndexOf(".")) : "";
+    }
+    if (p === "" && path !== "scenario" && path !== "") {
+      // the object itself, e.g. "road": its kind select carries its errors
+      const kindPath = `${path.split(".")[0]}.kind`;
+      if (this.errorTargets.has(kindPath)) p = kindPath;
+    }
+    return p;
   }
 
   /**
    * Show 422 entries next to their fields. `path` is the loc after "body" ("road.height_m",
-   * "controller.K[0]"); a path the form lacks goes to its nearest shown parent, else below
-   * the form. Returns whether something was placed in the form.
+   * "road.t_s[3]", "controller.K[0]"); a path the form lacks goes to its nearest shown
+   * parent, else below the form. Returns whether something was placed in the form.
    */
   showErrors(entries) {
     let placed = false;
     for (const { path, msg } of entries) {
-      let p = path.startsWith("scenario.") ? path.slice("scenario.".length) : path;
-      while (p !== "" && !this.errorTargets.has(p)) p = p.includes(".") ? p.slice(0, p.lastIndexOf(".")) : "";
-      if (p === "" && path !== "scenario" && path !== "") {
-        // the object itself, e.g. "road": its kind select carries its errors
-        const kindPath = `${path.split(".")[0]}.kind`;
-        if (this.errorTargets.has(kindPath)) p = kindPath;
-      }
+      const p = this.targetOf(path);
       const box = this.errorTargets.get(p);
       box.textContent = box.textContent ? `${box.textContent}; ${msg}` : msg;
       this.inputs.get(p)?.setAttribute("aria-invalid", "true");

@@ -66,6 +66,13 @@ const controls = new Controls({
   edited: $("edited"), pace: $("pace"), paceError: $("pace-err"), start: $("start"), stop: $("stop"),
   estop: $("estop"), startError: $("start-error"),
 }, session, toast);
+// ---- editor: the road preview and the user presets (preview.js, userpresets.js via controls.js)
+controls.extend(uPlot, {
+  preview: $("preview"), previewStatus: $("preview-status"), save: $("preset-save"), del: $("preset-delete"),
+  exportJson: $("preset-export"), importJson: $("preset-import"), msg: $("preset-msg"), form: $("preset-form"),
+  formTitle: $("preset-form-title"), name: $("preset-name"), description: $("preset-description"),
+  formError: $("preset-form-error"), cancel: $("preset-form-cancel"),
+});
 
 const tuning = new Tuning({
   loop: $("tune-loop"), kp: $("gain-kp"), ki: $("gain-ki"), kd: $("gain-kd"), weights: $("lqr-weights"),
