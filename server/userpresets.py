@@ -152,7 +152,8 @@ class UserPresets:
         return rows
 
     def get(self, name: str) -> dict[str, Any] | None:
-        """The stored document of ``name``, or None if there is none (or it is unreadable)."""
+        """The stored document of ``name``, or None if there is none (or the file is not a
+        preset document: not JSON, or without the "format" of one)."""
         try:
             raw = self.path(name).read_bytes()
         except (FileNotFoundError, IsADirectoryError):
@@ -161,7 +162,7 @@ class UserPresets:
             doc = json.loads(raw)
         except ValueError:
             return None
-        return doc if isinstance(doc, dict) else None
+        return doc if isinstance(doc, dict) and doc.get("format") == FORMAT else None
 
     def saved_at(self, name: str) -> str:
         return _iso(self.path(name).stat().st_mtime_ns)

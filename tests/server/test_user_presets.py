@@ -125,6 +125,7 @@ def test_a_listing_skips_files_that_are_not_presets(tmp_path: Path) -> None:
     store = UserPresets(tmp_path)
     store.put("ok", "fine", SCENARIO)
     (tmp_path / "broken.json").write_text("{not json", encoding="utf-8")
+    (tmp_path / "other.json").write_text('{"format": "something else"}', encoding="utf-8")
     (tmp_path / ".p.123.tmp").write_text("{}", encoding="utf-8")  # a crash's leftover
     (tmp_path / "notes.txt").write_text("x", encoding="utf-8")
     assert [r.name for r in store.listing()] == ["ok"]
