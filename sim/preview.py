@@ -20,17 +20,30 @@ bucket holds a whole period, keeps its extremes exactly (the largest value of th
 the largest of the tick grid), drawn at most one bucket (b ticks) away from its own time.
 The work is bounded by the scenario's own bound on ticks (sim.scenario.MAX_TICKS) and is
 done in chunks of whole buckets, so its memory does not grow with the run's length.
+
+An iso8608 road is not read from its compiled table (tabulated five times finer than a 1 kHz
+tick over the whole run: for a long run that table costs more than the preview) but is its
+sum of cosines itself, evaluated at the ticks with the table's own routine
+(sim.signalprogram.cosine_table, each chunk's phases advanced to its first tick), minus the
+same Σ Aᵢ·cos φᵢ; the run's table interpolates that sum within 1e-7 of its RMS
+(tests/sim/test_road.py). The last few previews of a worker are remembered (`preview` is an
+LRU cache on the scenario's signals), so an edit of anything but the road or the reference
+costs nothing.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from sim.iso8608 import Iso8608
 from sim.scenario import Scenario
 from sim.shape import Array, Shape
+from sim.signalprogram import cosine_table
 
 MAX_POINTS = 2000
 """Default and largest number of points of a preview's series."""
@@ -106,20 +119,44 @@ def min_max(values: Array, b: int) -> tuple[Array, Array]:
     return np.where(min_first, lo, hi), np.where(min_first, hi, lo)
 
 
+Values = Callable[[int, int], Array]
+"""(first tick, count) -> the signal's values at those ticks."""
+
+
+def tick_values(shape: Shape, rate_hz: float) -> Values:
+    """The function giving ``shape``'s values at ticks k0 … k0 + n − 1 (t = k / rate_hz)."""
+    if isinstance(shape, Iso8608):
+        n_cycles, amplitude, phase = shape.components_table()
+        omega = 2.0 * math.pi * n_cycles * shape.speed_mps
+        offset = float(amplitude @ np.cos(phase))
+
+        def road(k0: int, n: int) -> Array:
+            shifted = phase + omega * (k0 / rate_hz)
+            return cosine_table(omega, amplitude, shifted, 1.0 / rate_hz, n)[:, 0] - offset
+
+        return road
+    return lambda k0, n: shape.evaluate(np.arange(k0, k0 + n) / rate_hz)[0]
+
+
 def preview(scenario: Scenario, max_points: int = MAX_POINTS) -> Preview:
     """The road and reference of ``scenario`` at its ticks, decimated to at most
     ``max_points`` points (2 to MAX_POINTS) by min/max per bucket (module docstring)."""
     if not 2 <= max_points <= MAX_POINTS:
         raise ValueError(f"max_points must be from 2 to {MAX_POINTS}, got {max_points}")
-    ticks = scenario.ticks
-    rate = scenario.control_rate_hz
-    pairs = signals(scenario)
+    return _preview(signals(scenario), scenario.ticks, scenario.control_rate_hz,
+                    scenario.duration_s, max_points)
+
+
+@functools.lru_cache(maxsize=8)
+def _preview(pairs: tuple[tuple[str, Shape], ...], ticks: int, rate: float,
+             duration_s: float, max_points: int) -> Preview:
+    values = [tick_values(shape, rate) for _, shape in pairs]
     b = bucket_ticks(ticks, max_points)
     if b == 1:
         t = np.arange(ticks) / rate
-        return Preview(rate, scenario.duration_s, ticks, False, t,
-                       tuple(Series(name, shape.unit, shape.evaluate(t)[0])
-                             for name, shape in pairs))
+        return Preview(rate, duration_s, ticks, False, t,
+                       tuple(Series(name, shape.unit, f(0, ticks))
+                             for f, (name, shape) in zip(values, pairs, strict=True)))
     buckets = -(-ticks // b)
     starts = np.arange(buckets) * b
     ends = np.minimum(starts + b, ticks) - 1
@@ -128,11 +165,11 @@ def preview(scenario: Scenario, max_points: int = MAX_POINTS) -> Preview:
     per_chunk = max(1, CHUNK_TICKS // b)
     for c0 in range(0, buckets, per_chunk):
         c1 = min(buckets, c0 + per_chunk)
-        t = np.arange(c0 * b, min(c1 * b, ticks)) / rate
-        for values, (_, shape) in zip(out, pairs, strict=True):
-            first, second = min_max(shape.evaluate(t)[0], b)
-            values[2 * c0:2 * c1:2] = first
-            values[2 * c0 + 1:2 * c1:2] = second
-    return Preview(rate, scenario.duration_s, ticks, True, t_out,
-                   tuple(Series(name, shape.unit, values)
-                         for values, (name, shape) in zip(out, pairs, strict=True)))
+        k0 = c0 * b
+        for series, f in zip(out, values, strict=True):
+            first, second = min_max(f(k0, min(c1 * b, ticks) - k0), b)
+            series[2 * c0:2 * c1:2] = first
+            series[2 * c0 + 1:2 * c1:2] = second
+    return Preview(rate, duration_s, ticks, True, t_out,
+                   tuple(Series(name, shape.unit, series)
+                         for series, (name, shape) in zip(out, pairs, strict=True)))

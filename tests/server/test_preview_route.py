@@ -12,6 +12,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.settings import Settings
+from sim.iso8608 import Iso8608
 from sim.presets import preset
 from sim.preview import MAX_POINTS
 from sim.scenario import scenario_from_mapping
@@ -45,10 +46,13 @@ def test_every_road_kind_previews_its_road(client: TestClient, kind: str) -> Non
     (zr,) = doc["series"]
     assert (zr["name"], zr["unit"]) == ("zr", "m")
     road = scenario_from_mapping(scenario).road
-    full = road.evaluate(np.arange(3001) / 1000.0)[0]
+    t = np.arange(3001) / 1000.0
+    # an iso8608 road is its sum of cosines (sim/preview.py), the others their evaluate
+    full = road.profile(t)[0] if isinstance(road, Iso8608) else road.evaluate(t)[0]
     values = np.array(zr["values"])
     assert values.size == len(doc["t_s"])
-    assert values.max() == full.max() and values.min() == full.min()
+    assert values.max() == pytest.approx(full.max(), abs=1e-12)
+    assert values.min() == pytest.approx(full.min(), abs=1e-12)
     if kind == "samples":
         assert values.max() == 0.01 and values.min() == -0.005
 

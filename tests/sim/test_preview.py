@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from sim.iso8608 import Iso8608
 from sim.presets import preset
 from sim.preview import MAX_POINTS, bucket_ticks, min_max, preview
 from sim.scenario import scenario_from_mapping
@@ -111,3 +112,37 @@ def test_the_answer_and_its_bounds() -> None:
     assert len(m["t_s"]) == len(m["series"][0]["values"]) <= MAX_POINTS  # type: ignore[index, arg-type]
     with pytest.raises(ValueError, match="max_points"):
         preview(scenario_from_mapping({}), max_points=1)
+
+
+def test_an_iso8608_road_is_its_sum_of_cosines_at_the_ticks() -> None:
+    """Chunked, with each chunk's phases advanced to its first tick: the same values as the
+    road's own sum (Iso8608.profile), and within 1e-6 of its RMS of the run's table."""
+    s = scenario_from_mapping({"road": {"kind": "iso8608", "road_class": "D",
+                                        "speed_mps": 25.0, "seed": 11},
+                               "duration_s": 1.9, "control_rate_hz": 1000})
+    assert isinstance(s.road, Iso8608)
+    p = preview(s)
+    assert not p.decimated
+    t = np.arange(1901) / 1000.0
+    exact = s.road.profile(t)[0]
+    zr = p.series[0].values
+    np.testing.assert_allclose(zr, exact, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(zr, s.road.evaluate(t)[0], rtol=0, atol=1e-6 * float(np.std(zr)))
+    assert zr[0] == pytest.approx(0.0, abs=1e-12)  # the road starts at rest
+    long = scenario_from_mapping({"road": {"kind": "iso8608", "road_class": "D",
+                                           "speed_mps": 25.0, "seed": 11},
+                                  "duration_s": 12.0, "control_rate_hz": 1000})
+    d = preview(long)
+    assert d.decimated and bucket_ticks(d.ticks, MAX_POINTS) == 13  # 924 buckets
+    whole = long.road.profile(np.arange(d.ticks) / 1000.0)[0]  # type: ignore[attr-defined]
+    assert d.series[0].values.max() == pytest.approx(whole.max(), abs=1e-12)
+    assert d.series[0].values.min() == pytest.approx(whole.min(), abs=1e-12)
+
+
+def test_the_same_signals_are_not_computed_twice() -> None:
+    s = scenario_from_mapping({"road": {"kind": "sine", "amplitude_m": 0.001,
+                                        "frequency_hz": 2.0}, "duration_s": 0.5})
+    renamed = scenario_from_mapping({"name": "other", "road": {"kind": "sine",
+                                     "amplitude_m": 0.001, "frequency_hz": 2.0},
+                                     "duration_s": 0.5, "plant": "linear"})
+    assert preview(renamed) is preview(s)
