@@ -42,6 +42,7 @@ export class Controls {
         const p = this.presets.get(this.presetName);
         return { name: this.presetName, user: Boolean(p?.user), dirty: this.dirty, scenario: this.editor.value() };
       },
+      existing: (name) => (this.presets.get(name)?.user ? this.presets.get(name) : null),
       onSaved: (name) => this.loadPresets(name),
       onDeleted: () => this.loadPresets(null, true),
     });

@@ -56,13 +56,17 @@ function download(filename, blob) {
 export class UserPresetsUi {
   /**
    * @param ui {save, del, exportJson, importJson, msg, form, formTitle, name, description, formError, cancel}
-   * @param current () => {name, user: bool, dirty: bool, scenario}: the picked preset and the editor's scenario
+   * @param current () => {name, user: bool, dirty: bool, scenario}: the picked preset and the
+   *   editor's scenario
+   * @param existing (name) => the listed user preset of that name ({description}) or null
    * @param onSaved async (name) => void: reload the list and select it
    * @param onDeleted async (name) => void
    */
-  constructor(ui, { current, onSaved, onDeleted }) {
+  constructor(ui, { current, existing, onSaved, onDeleted }) {
     this.ui = ui;
     this.current = current;
+    this.existing = existing;
+    this.replacing = null; // the name the user agreed to replace (Save pressed twice)
     this.onSaved = onSaved;
     this.onDeleted = onDeleted;
     this.importing = null; // {scenario} while the form saves an imported file
@@ -76,7 +80,11 @@ export class UserPresetsUi {
       e.preventDefault();
       this.submit();
     });
-    ui.name.addEventListener("input", () => this.checkName());
+    ui.name.addEventListener("input", () => {
+      this.replacing = null;
+      this.ui.formError.textContent = "";
+      this.checkName();
+    });
   }
 
   /** Enable Delete for a user preset only. */
@@ -91,6 +99,7 @@ export class UserPresetsUi {
     this.ui.name.value = name;
     this.ui.description.value = description;
     this.ui.formError.textContent = "";
+    this.replacing = null;
     this.ui.form.hidden = false;
     this.checkName();
     this.ui.name.focus();
@@ -122,6 +131,13 @@ export class UserPresetsUi {
     if (!this.checkName()) {
       this.ui.formError.textContent = "The name must be 1 to 100 letters, digits, '.', '_' or '-', the first not '.'.";
       this.ui.name.setAttribute("aria-invalid", "true");
+      return;
+    }
+    const old = this.existing(name);
+    if (old && this.replacing !== name) {
+      this.replacing = name;
+      if (this.ui.description.value.trim() === "") this.ui.description.value = old.description ?? "";
+      this.ui.formError.textContent = `A user preset ${name} exists: press Save again to replace it.`;
       return;
     }
     const scenario = this.importing ? this.importing.scenario : this.current().scenario;

@@ -269,6 +269,22 @@ def test_user_presets_save_reload_start_export_import_delete(editor: Editor,
     run = editor.start()
     assert run["name"] == "my-bump" and run["scenario"]["road"]["height_m"] == 0.012
 
+    page.fill("[data-path='road.speed_mps']", "15")  # replacing a preset is asked first
+    page.click("[data-testid=preset-save]")
+    page.fill("[data-testid=preset-name]", "my-bump")
+    page.click("[data-testid=preset-form-save]")
+    assert "A user preset my-bump exists: press Save again" in str(
+        page.text_content("[data-testid=preset-form-error]"))
+    before = editor.server.get("/api/user-presets/my-bump").json()
+    assert before["scenario"]["road"]["speed_mps"] == 20  # not replaced yet
+    # an empty description takes the replaced preset's
+    assert page.input_value("[data-testid=preset-description]") == "a 12 mm bump, 1 s"
+    page.click("[data-testid=preset-form-save]")
+    page.wait_for_selector("[data-testid=preset-form]", state="hidden")
+    saved = editor.server.get("/api/user-presets/my-bump").json()
+    assert saved["scenario"]["road"]["speed_mps"] == 15
+    assert saved["description"] == "a 12 mm bump, 1 s"
+
     with page.expect_download() as got:
         page.click("[data-testid=preset-export]")
     exported = tmp_path / "exported.json"
