@@ -314,3 +314,26 @@ def test_user_presets_save_reload_start_export_import_delete(editor: Editor,
     assert editor.server.get("/api/user-presets/my-bump-copy").status_code == 404
     httpx.delete(f"{editor.server.url}/api/user-presets/my-bump", timeout=10.0)
     assert editor.errors_since(mark) == []
+
+
+PARSE_JS = """async (text) => {
+  const m = await import('./js/samplesfield.js');
+  return m.parseSamples(text);
+}"""
+
+
+@pytest.mark.parametrize(("text", "t", "v", "problems"), [
+    ("t_s,zr_m\n0,0\n0.5,0.01\n", [0, 0.5], [0, 0.01], []),
+    ("# a comment\r\n\r\n0 1e-3\r\n2\t-4\r\n", [0, 2], [0.001, -4], []),
+    ("t;v\n0;0\n1;oops\n2;0\n", [0, 2], [0, 0], ["line 3: 'oops' is not a number"]),
+    ("0 0\n1\n2 0 5\n", [0], [0], ["line 2: 1 value; give two, t [s] and the value",
+                                   "line 3: 3 values; give two, t [s] and the value"]),
+    ("0 0\nt v\n", [0], [0], ["line 2: 't' is not a number"]),  # a header only comes first
+    ("header only\n", [], [], ["no points: paste two columns, t [s] and the value"]),
+    ("0 0\n1 Infinity\n", [0], [0], ["line 2: 'Infinity' is not a number"]),
+])
+def test_the_samples_parser(editor: Editor, text: str, t: list[float], v: list[float],
+                            problems: list[str]) -> None:
+    """The page's parser of pasted columns, run in the page itself, on hand-made texts."""
+    got = editor.page.evaluate(PARSE_JS, text)
+    assert (got["t"], got["v"], got["problems"]) == (t, v, problems)
