@@ -45,6 +45,8 @@ export class RoadPreview {
     const head = el("div", { class: "preview-head" }, el("span", { class: "preview-title", text: "Preview (from the server)" }),
       pngButton(() => this.plot, () => `preview: ${this.title ?? ""}`, "road-preview"));
     box.replaceChildren(head, this.plotBox, status); // the state line inside: it stays with the plot
+    box.setAttribute("role", "figure");
+    box.setAttribute("aria-label", "road preview of the edited scenario");
     box.dataset.state = "loading";
     box.dataset.series = "0";
     box.dataset.points = "0";
