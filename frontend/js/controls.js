@@ -36,7 +36,10 @@ export class Controls {
 
   /** The road preview (`more.preview`, `more.previewStatus`) and the user-preset tools. */
   extend(uPlot, more) {
-    this.preview = new RoadPreview(more.preview, more.previewStatus, uPlot);
+    this.preview = new RoadPreview(more.preview, more.previewStatus, uPlot, {
+      onRefused: (entries) => this.editor.markPreviewErrors(entries.filter((f) => f.path !== "" && f.path !== "scenario")),
+      onAccepted: () => this.editor.clearPreviewErrors(),
+    });
     this.userUi = new UserPresetsUi(more, {
       current: () => {
         const p = this.presets.get(this.presetName);

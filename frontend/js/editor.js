@@ -67,6 +67,7 @@ export class ScenarioEditor {
     this.errorTargets = new Map();
     this.inputs = new Map();
     this.problems = new Map(); // path -> the editor's own problem (a samples parse)
+    this.previewMarked = new Set(); // fields the preview's 422 marked
     this.baseName = null; // the preset's name, or null
     this.nameTyped = false;
   }
@@ -108,6 +109,7 @@ export class ScenarioEditor {
   render() {
     this.errorTargets.clear();
     this.inputs.clear();
+    this.previewMarked.clear();
     const s = this.scenario;
     const general = this.fieldset("Test", [
       this.nameField(),
@@ -381,6 +383,25 @@ export class ScenarioEditor {
       placed = true;
     }
     return placed;
+  }
+
+  /** The preview's 422 (the server's check while editing): the message next to its field,
+   * unless the box says so already (Start may have put the same one there). */
+  markPreviewErrors(entries) {
+    this.clearPreviewErrors();
+    for (const { path, msg } of entries) {
+      const p = this.targetOf(path);
+      const box = this.errorTargets.get(p);
+      if (!box.textContent.includes(msg)) box.textContent = box.textContent ? `${box.textContent}; ${msg}` : msg;
+      this.inputs.get(p)?.setAttribute("aria-invalid", "true");
+      this.previewMarked.add(p);
+    }
+  }
+
+  /** Take the preview's marks away again (the scenario passed); others stay. */
+  clearPreviewErrors() {
+    for (const p of this.previewMarked) if (!this.problems.has(p)) this.clearError(p);
+    this.previewMarked.clear();
   }
 
   /** Focus the first field with an error (after the details box opened). */

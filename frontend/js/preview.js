@@ -3,8 +3,9 @@
 // Start. The server computes it (POST /api/preview: the scenario's own shapes on the tick
 // grid, min/max per bucket down to at most 2000 points, docs/api.md §Scenarios); the page
 // only draws. A request goes ~300 ms after the last edit; an answer older than the newest
-// request is dropped. A refused scenario (422) shows the server's message here, and the
-// plot is kept, marked stale, until the next good answer.
+// request is dropped. A refused scenario (422) shows the server's message here and next to
+// the field it names (onRefused), and the plot is kept, marked stale, until the next good
+// answer.
 //
 // Hooks (docs/dashboard.md): data-testid="preview-plot" with data-state (loading, ok,
 // refused, error), data-series (series drawn), data-points (points per series) and
@@ -32,8 +33,10 @@ export class RoadPreview {
    * @param status an element for the state line
    * @param uPlot the uPlot constructor, or null when it is missing
    */
-  constructor(box, status, uPlot) {
+  constructor(box, status, uPlot, { onRefused = () => {}, onAccepted = () => {} } = {}) {
     this.box = box;
+    this.onRefused = onRefused; // (entries [{path, msg}]) => void: mark the fields
+    this.onAccepted = onAccepted; // () => void: the scenario is valid again
     this.status = status;
     this.uPlot = uPlot;
     this.plot = null;
@@ -72,6 +75,7 @@ export class RoadPreview {
     try {
       const doc = await call("POST", "api/preview", { scenario });
       if (seq !== this.seq) return;
+      this.onAccepted();
       this.draw(doc);
     } catch (err) {
       if (seq !== this.seq) return;
@@ -81,6 +85,7 @@ export class RoadPreview {
         return;
       }
       const refused = err instanceof ApiError && err.status === 422;
+      if (refused) this.onRefused(err.fieldErrors());
       const text = refused ? err.fieldErrors().map((f) => f.msg).join("; ") : (err instanceof ApiError ? String(err.detail) : err.message);
       this.box.dataset.state = refused ? "refused" : "error";
       this.box.classList.add("stale");

@@ -109,9 +109,14 @@ def test_the_preview_draws_from_the_server_and_follows_edits(editor: Editor) -> 
     page.fill("[data-path='controller.reference.height_m']", "2")  # beyond 1 m: refused
     page.wait_for_selector(f"{PREVIEW}[data-state=refused]")
     assert "controller.reference.height_m" in str(page.text_content("[data-testid=preview-status]"))
+    field = "[data-path='controller.reference.height_m']"  # and next to the field, at once
+    assert page.get_attribute(field, "aria-invalid") == "true"
+    assert page.text_content("[data-error-for='controller.reference.height_m']") == \
+        "controller.reference.height_m: must be >= -1 and <= 1, got 2"
     draws = editor.draws()
     page.fill("[data-path='controller.reference.height_m']", "0.02")
     editor.wait_draw(draws)
+    assert page.get_attribute(field, "aria-invalid") is None
     editor.shot("preview")
     editor.shot("preview", (1024, 640))
     assert editor.errors_since(0) == []

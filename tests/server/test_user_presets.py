@@ -224,3 +224,18 @@ def test_the_count_bound_is_507(client: TestClient, data: Path,
     assert client.put("/api/user-presets/two", json={"scenario": SCENARIO}).status_code == 200
     for name in ("one", "two"):
         assert client.delete(f"/api/user-presets/{name}").status_code == 204
+
+
+def test_the_routes_need_the_token(tmp_path: Path) -> None:
+    """With an operator token every preview and user-preset route is 401 without it (the
+    token is checked before anything else: no lifespan is needed to see that)."""
+    token = "a-token-of-16-chars+"
+    c = TestClient(create_app(Settings(data=tmp_path, token=token)))
+    calls = [("GET", "/api/user-presets"), ("GET", "/api/user-presets/x"),
+             ("PUT", "/api/user-presets/x"), ("DELETE", "/api/user-presets/x"),
+             ("POST", "/api/preview")]
+    for method, path in calls:
+        r = c.request(method, path, json={"scenario": SCENARIO} if method in ("PUT", "POST")
+                      else None)
+        assert r.status_code == 401, (method, path, r.text)
+    assert not (tmp_path / "presets").exists()
