@@ -3,7 +3,8 @@
 // Start. The server computes it (POST /api/preview: the scenario's own shapes on the tick
 // grid, min/max per bucket down to at most 2000 points, docs/api.md §Scenarios); the page
 // only draws. A request goes ~300 ms after the last edit; an answer older than the newest
-// request is dropped. A refused scenario (422) shows the server's message here and next to
+// request is dropped; a busy (503) or unreachable server is asked again a little later
+// (1 s, 3 s). A refused scenario (422) shows the server's message here and next to
 // the field it names (onRefused), and the plot is kept, marked stale, until the next good
 // answer.
 //
@@ -18,6 +19,7 @@ import { AXIS_FONT, GRID, TICKS, tick } from "./plots.js";
 
 export const DEBOUNCE_MS = 300;
 const RETRY_BUSY_MS = 1000;
+const RETRY_AWAY_MS = 3000;
 const STYLE = {
   zr: { label: "road zr", color: "#8d6e63", width: 1.5 },
   zsusp_ref: { label: "zsusp ref", color: "#111827", width: 1.2, dash: [5, 3] },
@@ -79,14 +81,14 @@ export class RoadPreview {
       this.draw(doc);
     } catch (err) {
       if (seq !== this.seq) return;
-      if (err instanceof ApiError && err.status === 503) {
-        this.status.textContent = "the server is busy; trying again…";
-        this.timer = setTimeout(() => this.fetch(), RETRY_BUSY_MS);
+      if (!(err instanceof ApiError) || err.status === 503) { // busy, or away: again later
+        this.status.textContent = err instanceof ApiError ? "the server is busy; trying again…" : "the server does not answer; trying again…";
+        this.timer = setTimeout(() => this.fetch(), err instanceof ApiError ? RETRY_BUSY_MS : RETRY_AWAY_MS);
         return;
       }
       const refused = err instanceof ApiError && err.status === 422;
       if (refused) this.onRefused(err.fieldErrors());
-      const text = refused ? err.fieldErrors().map((f) => f.msg).join("; ") : (err instanceof ApiError ? String(err.detail) : err.message);
+      const text = refused ? err.fieldErrors().map((f) => f.msg).join("; ") : String(err.detail);
       this.box.dataset.state = refused ? "refused" : "error";
       this.box.classList.add("stale");
       this.status.textContent = refused ? `No preview: the server refuses this scenario: ${text}` : `No preview: ${text}`;

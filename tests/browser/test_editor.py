@@ -252,6 +252,7 @@ def test_user_presets_save_reload_start_export_import_delete(editor: Editor,
     page.wait_for_function(
         "() => document.querySelector('[data-testid=preset-form-error]').textContent")
     assert "built-in preset" in str(page.text_content("[data-testid=preset-form-error]"))
+    editor.shot("save-form", (1024, 640), show="[data-testid=preset-form]")
     page.fill("[data-testid=preset-name]", "my-bump")
     page.fill("[data-testid=preset-description]", "a 12 mm bump, 1 s")
     page.click("[data-testid=preset-form-save]")
