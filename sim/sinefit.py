@@ -149,3 +149,22 @@ class SineFit:
             return ratio, None
         lag = math.degrees(math.atan2(coef[1, 1], coef[0, 1]) - math.atan2(coef[1, 0], coef[0, 0]))
         return ratio, 180.0 - (180.0 - lag) % 360.0
+
+    def residuals(self) -> tuple[float, float] | None:
+        """(reference, response): the rms of what the fitted sine leaves of each column over
+        the window, relative to the fitted sine's own rms A/√2 [1] (0 for a pure sine plus
+        an offset); None when `result()` is None or the response has no amplitude.
+
+        From R alone: the response's residual sum of squares is R₃₃², the reference's
+        R₃₄² + R₄₄² (its part outside the span of sin θ, cos θ, 1).
+        """
+        fitted = self.result()
+        rows = self._committed
+        if fitted is None or fitted[1] is None or rows.r.shape[0] < _WIDTH:
+            return None
+        r = rows.r
+        coef = scipy.linalg.solve_triangular(r[:3, :3], r[:3, 3:])
+        amp_y, amp_r = math.hypot(coef[0, 0], coef[1, 0]), math.hypot(coef[0, 1], coef[1, 1])
+        ssr_y, ssr_r = r[3, 3] ** 2, r[3, 4] ** 2 + r[4, 4] ** 2
+        scale = math.sqrt(rows.count / 2.0)  # rms of a sine of unit amplitude, times √count
+        return math.sqrt(ssr_r) / (amp_r * scale), math.sqrt(ssr_y) / (amp_y * scale)
