@@ -84,6 +84,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api.open_router)
     app.include_router(api.router)
     app.include_router(stream.router)
+    from server.spectrumroutes import router as spectrum_router
+
+    app.include_router(spectrum_router)
     frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
