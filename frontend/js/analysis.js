@@ -1,6 +1,8 @@
 // Design analysis from the server: the Bode plot of H_A, H_RS, H_TD (passive against LQR
 // at the chosen weights, GET /api/bode), natural frequencies and mode shapes (GET
-// /api/modes) and the LQR gain (GET /api/lqr). Loaded when the tab is first opened.
+// /api/modes) and the LQR gain (GET /api/lqr). Loaded when the tab is first opened; the
+// parts attached with `attach` (the recorded run's frequency view, frequency.js) are shown
+// with it.
 
 import { api, ApiError } from "./api.js";
 import { el, fmt } from "./dom.js";
@@ -18,6 +20,7 @@ export class Analysis {
     this.bode = null;
     this.plots = [];
     this.seq = 0;
+    this.parts = [];
     ui.form.addEventListener("submit", (e) => {
       e.preventDefault();
       this.update();
@@ -30,7 +33,18 @@ export class Analysis {
     for (const k of CUSTOM) ui[k].addEventListener("change", () => this.update());
   }
 
+  /** Another part of the tab (an object with show()), shown whenever the tab is. */
+  attach(part) {
+    this.parts.push(part);
+  }
+
+  /** The natural frequencies [Hz] of GET /api/modes once loaded (else none). */
+  modesHz() {
+    return this.modes?.natural_frequencies_hz ?? [];
+  }
+
   show() {
+    for (const part of this.parts) part.show();
     if (!this.loaded) return this.update();
     this.draw(); // the width may have changed while hidden
     return Promise.resolve();

@@ -107,6 +107,8 @@ export const api = {
   modes: () => call("GET", "api/modes"),
   lqr: (weights) => call("GET", `api/lqr${query(weights)}`),
   bode: (weights, range) => call("GET", `api/bode${query({ ...weights, ...range })}`),
+  runPsd: (id, params) => call("GET", `api/runs/${id}/psd${query(params)}`),
+  runResponse: (id, params) => call("GET", `api/runs/${id}/response${query(params)}`),
   /** No token needed, never queued behind anything: keepalive lets it leave even as the page closes. */
   async estop() {
     const res = await fetch("api/estop", { method: "POST", keepalive: true });

@@ -95,6 +95,15 @@ const analysis = new Analysis({
   errors: { q_rattle: $("an-q_rattle-err"), q_tire: $("an-q_tire-err"), r_force: $("an-r_force-err"), all: $("an-err") },
 }, uPlot);
 
+// ---- frequency: the Analysis tab's "Recorded run" part (PSD, measured response), shown with the tab
+const { FrequencyView } = await import("./frequency.js");
+analysis.attach(new FrequencyView({
+  section: $("recorded"), form: $("rec-form"), run: $("rec-run"), runId: $("rec-run-id"), refresh: $("rec-refresh"),
+  channel: $("rec-channel"), segment: $("rec-segment"), detrend: $("rec-detrend"), response: $("rec-response"),
+  source: $("rec-source"), responseGo: $("rec-response-go"), road: $("rec-road"), error: $("rec-err"), info: $("rec-info"),
+  psdPlot: $("psd-plot"), responsePlot: $("response-plot"),
+}, uPlot, { modesHz: () => analysis.modesHz() }));
+
 // ---- tabs (arrow keys move between them, as the ARIA tabs pattern has it)
 const tabs = [["tab-live", "view-live"], ["tab-runs", "view-runs"], ["tab-analysis", "view-analysis"]];
 function selectTab(tabId, focus = false) {

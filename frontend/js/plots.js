@@ -1,6 +1,9 @@
 // uPlot helpers shared by the plots, and the two plots of finished data: the run overlay
-// (runs.js) and the Bode plot (analysis.js); the live view is live.js. Nothing here
-// computes physics: the plots draw what the server answered.
+// (runs.js) and the Bode plot (analysis.js), each with a PNG button (pngexport.js); the live
+// view is live.js. Nothing here computes physics: the plots draw what the server answered.
+
+import { el } from "./dom.js";
+import { pngButton } from "./pngexport.js";
 
 export const DPR = () => window.devicePixelRatio || 1;
 export const GRID = { stroke: "#e5e7eb", width: 1 };
@@ -87,6 +90,8 @@ export function overlayPlot(uPlot, container, traces, channel, unit) {
       }))],
   };
   const u = new uPlot(opts, data, container);
+  container.prepend(el("div", { class: "png-row" },
+    pngButton(() => u, `${channel} of runs ${traces.map((tr) => tr.id).join(", ")}`, `overlay-${channel}`)));
   container.dataset.series = String(traces.length);
   return u;
 }
@@ -125,6 +130,8 @@ export function bodePlots(uPlot, container, bode, which, unit, modesHz, activeLa
     [f, bode[`passive_${which}`], bode[`active_${which}`]], magBox);
   const phase = new uPlot(common(`${which} phase (wrapped to ±180°)`, "phase [°]", false, true),
     [f, bode[`passive_${which}_deg`], bode[`active_${which}_deg`]], phaseBox);
+  magBox.prepend(el("div", { class: "png-row" }, pngButton(() => mag, `|${which}| magnitude, passive and ${activeLabel}`, `bode-${which}-magnitude`)));
+  phaseBox.prepend(el("div", { class: "png-row" }, pngButton(() => phase, `${which} phase, passive and ${activeLabel}`, `bode-${which}-phase`)));
   container.dataset.series = String(mag.series.length - 1);
   return [mag, phase];
 }
