@@ -7,7 +7,8 @@ the store, server.store; WAL lets readers of other processes see every committed
 keeps only the columns it needs, chunk by chunk. The web process then only passes the
 database's path, the run's record and the query, a few kB, whatever the run's length; the
 other way, reading the samples in the web process and pickling them to the worker, costs
-the web process the whole read and copy (docs/design/frequency-view.md has the measurement).
+the web process the whole read and copy (the measurement: docs/api.md §GET
+/api/runs/{run_id}/psd).
 
     psd_json        GET /api/runs/{id}/psd       Welch PSD of one channel
     response_json   GET /api/runs/{id}/response  measured H_A, H_RS or H_TD against the model
