@@ -12,6 +12,7 @@ is analysed on the samples stored when the request came.
 
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Request
@@ -19,7 +20,7 @@ from fastapi.responses import JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from server import spectrumjobs
-from server.analysispool import AnalysisPool, Job
+from server.analysispool import BUSY_DELAY_S, AnalysisBusy, AnalysisPool, Job
 from server.api import run_or_404
 from server.auth import require_token
 from server.channels import Channels
@@ -46,7 +47,14 @@ def _record(run: dict[str, Any]) -> dict[str, Any]:
 
 
 async def _run(request: Request, run_id: int) -> tuple[Rig, dict[str, Any]]:
-    """The rig and the run's record (404 if none), read off the event loop."""
+    """The rig and the run's record (404 if none), read off the event loop; first, while
+    the analysis pool is full, its 503 held BUSY_DELAY_S as server.analysispool's
+    BusyAtTheDoor holds it for the fixed analysis paths (a client retrying at once then
+    costs two requests a second, not thousands, and no store read)."""
+    pool: AnalysisPool = request.app.state.analysis
+    if pool.full:
+        await asyncio.sleep(BUSY_DELAY_S)
+        raise AnalysisBusy(pool.busy_text())
     rig: Rig = request.app.state.rig
     return rig, await run_in_threadpool(run_or_404, rig, run_id)
 

@@ -4,7 +4,9 @@
 // "Response" draws the measured H_A, H_RS or H_TD (GET /api/runs/{id}/response: a sine fit
 // at the road frequency, or H1 = Pxy/Pxx with the coherence γ² over the chirp's band) over the
 // model's Bode curve for the run's own controller, magnitude and phase (and γ² for a chirp),
-// in the look of the Bode plot above. Every number is the server's; the page only draws.
+// in the look of the Bode plot above; "collect sine points" keeps the point of each sine run
+// drawn, so that several sine runs make a sweep. Every number is the server's; the page only
+// draws.
 // A refusal (422: the field and its range) is shown in one line, not as a page error.
 
 import { api, ApiError } from "./api.js";
@@ -69,13 +71,16 @@ export function psdPlot(uPlot, container, doc) {
 /** Measured response over the model's curve: magnitude, phase, and γ² for a chirp. */
 export function responsePlots(uPlot, container, doc, modesHz = []) {
   container.replaceChildren();
+  const runs = doc.runs ?? [doc.run];
+  const runLabel = runs.length > 1 ? `runs ${runs.join(", ")}` : `run ${runs[0]}`;
+  const runFile = runs.length > 1 ? `runs-${runs.join("-")}` : `run-${runs[0]}`;
   const width = Math.max(300, container.clientWidth - 14);
   const chirp = doc.kind === "chirp";
   const curve = doc.model?.curve ?? null;
   const plots = [];
   const markers = modesHz.map((hz, i) => ({ t: hz, label: `mode ${i + 1}`, color: "#6b7280" }));
   const modelLabel = doc.model?.controller ? `model (${doc.model.controller})` : "model";
-  const measuredLabel = chirp ? `measured H1, run ${doc.run}` : `measured, run ${doc.run} (sine fit)`;
+  const measuredLabel = chirp ? `measured H1, ${runLabel}` : `measured, ${runLabel} (sine fit)`;
   // one x grid for the curve and the measured frequencies (uPlot.join fills the gaps with null)
   const tables = [[doc.f_hz, doc.magnitude, doc.phase_deg]];
   if (curve) tables.unshift([curve.f_hz, curve.magnitude, curve.phase_deg]);
@@ -88,7 +93,7 @@ export function responsePlots(uPlot, container, doc, modesHz = []) {
   const modelSeries = { label: modelLabel, stroke: MODEL, width: 2, points: { show: false }, spanGaps: true, value: val };
   const make = (title, yLabel, column, yScale, extra) => {
     let u = null;
-    const box = chartBox(container, () => u, title, `response-run-${doc.run}-${doc.response}-${column === 1 ? "magnitude" : "phase"}`);
+    const box = chartBox(container, () => u, title, `response-${runFile}-${doc.response}-${column === 1 ? "magnitude" : "phase"}`);
     const joined = uPlot.join(tables.map((t) => [t[0], t[column]]));
     u = new uPlot({
       width, height: 210, title,
@@ -102,8 +107,8 @@ export function responsePlots(uPlot, container, doc, modesHz = []) {
     plots.push(u);
   };
   const which = doc.response;
-  make(`|${which}| magnitude, run ${doc.run}`, `|${which}| [${doc.unit}]`, 1, { distr: 3, log: 10 }, {});
-  make(`${which} phase (wrapped to ±180°), run ${doc.run}`, "phase [°]", 2, { auto: false, range: [-180, 180] }, { incrs: [45, 90, 180] });
+  make(`|${which}| magnitude, ${runLabel}`, `|${which}| [${doc.unit}]`, 1, { distr: 3, log: 10 }, {});
+  make(`${which} phase (wrapped to ±180°), ${runLabel}`, "phase [°]", 2, { auto: false, range: [-180, 180] }, { incrs: [45, 90, 180] });
   if (chirp) {
     let u = null;
     const title = `coherence γ² of ${doc.output} with ${doc.input}, run ${doc.run}`;
@@ -121,7 +126,7 @@ export function responsePlots(uPlot, container, doc, modesHz = []) {
   container.dataset.series = String((curve ? 1 : 0) + 1);
   container.dataset.points = String(doc.f_hz.length);
   container.dataset.kind = doc.kind;
-  container.dataset.run = String(doc.run);
+  container.dataset.run = runs.join(",");
   return plots;
 }
 
@@ -133,10 +138,10 @@ export class FrequencyView {
     this.run = null; // the chosen run's record (GET /api/runs/{id})
     this.psd = null;
     this.response = null;
+    this.points = new Map(); // run id -> its sine point's answer, while "collect" is on
     this.plots = [];
     this.seq = { choose: 0, psd: 0, response: 0 };
     this.choosing = Promise.resolve();
-    this.listed = false;
     ui.form.addEventListener("submit", (e) => {
       e.preventDefault();
       this.drawPsd();
@@ -150,19 +155,20 @@ export class FrequencyView {
     });
     ui.refresh.addEventListener("click", () => this.listRuns());
     ui.responseGo.addEventListener("click", () => this.drawResponse());
+    ui.keep.addEventListener("change", () => {
+      if (!ui.keep.checked) this.points.clear();
+    });
   }
 
-  /** The tab was opened: list the runs once, redraw at the current width. */
+  /** The tab was opened: list the runs (new ones may have come), redraw at the current width. */
   show() {
-    if (!this.listed) return this.listRuns();
     this.redraw();
-    return Promise.resolve();
+    return this.listRuns();
   }
 
   async listRuns() {
     try {
       const runs = await api.runs(RUNS_LISTED);
-      this.listed = true;
       const keep = this.ui.run.value;
       const options = runs.map((r) => el("option", { value: String(r.id), text: `${r.id} · ${r.name} · ${r.status}` }));
       this.ui.run.replaceChildren(el("option", { value: "", text: runs.length ? "choose a run…" : "no runs yet" }), ...options);
@@ -255,13 +261,14 @@ export class FrequencyView {
     try {
       const doc = await api.runResponse(id, q);
       if (seq !== this.seq.response) return;
-      this.response = doc;
+      this.response = this.collect(doc);
       const notes = doc.notes.length ? ` Note: ${doc.notes.join("; ")}.` : "";
       if (doc.kind === "sine") {
         const m = doc.model?.magnitude?.[0];
+        const kept = this.response.runs ? ` ${this.response.runs.length} sine points collected.` : "";
         this.ui.info.textContent = `${doc.response} at ${fmt(doc.f_hz[0])} Hz: measured ${fmt(doc.magnitude[0])} ${doc.unit}, ` +
           `${fmt(doc.phase_deg[0])}°; model ${fmt(m)} ${doc.unit}, ${fmt(doc.model?.phase_deg?.[0])}°; ` +
-          `fit residual ${fmt(100 * doc.residual.output, 3)} % (output), ${doc.window.periods} periods from ${fmt(doc.window.start_s)} s.${notes}`;
+          `fit residual ${fmt(100 * doc.residual.output, 3)} % (output), ${doc.window.periods} periods from ${fmt(doc.window.start_s)} s.${kept}${notes}`;
       } else {
         const good = doc.coherence.filter((g) => g > 0.9).length;
         this.ui.info.textContent = `${doc.response} over ${fmt(doc.band_hz[0])}–${fmt(doc.band_hz[1])} Hz: H1 in ${doc.n_segments} segments ` +
@@ -271,6 +278,19 @@ export class FrequencyView {
     } catch (err) {
       if (seq === this.seq.response) this.error(err);
     }
+  }
+
+  /** The answer to draw: `doc` itself, or with "collect sine points" on and a sine run, the
+   *  points of every sine run collected for the same response and source, in frequency
+   *  order, over the latest run's model curve. */
+  collect(doc) {
+    if (!this.ui.keep.checked || doc.kind !== "sine") return doc;
+    const first = this.points.values().next().value;
+    if (first && (first.response !== doc.response || first.source !== doc.source)) this.points.clear();
+    this.points.set(doc.run, doc);
+    const kept = [...this.points.values()].sort((a, b) => a.f_hz[0] - b.f_hz[0]);
+    return { ...doc, runs: kept.map((d) => d.run), f_hz: kept.map((d) => d.f_hz[0]),
+      magnitude: kept.map((d) => d.magnitude[0]), phase_deg: kept.map((d) => d.phase_deg[0]) };
   }
 
   redraw() {

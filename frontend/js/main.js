@@ -100,7 +100,8 @@ const { FrequencyView } = await import("./frequency.js");
 analysis.attach(new FrequencyView({
   section: $("recorded"), form: $("rec-form"), run: $("rec-run"), runId: $("rec-run-id"), refresh: $("rec-refresh"),
   channel: $("rec-channel"), segment: $("rec-segment"), detrend: $("rec-detrend"), response: $("rec-response"),
-  source: $("rec-source"), responseGo: $("rec-response-go"), road: $("rec-road"), error: $("rec-err"), info: $("rec-info"),
+  source: $("rec-source"), responseGo: $("rec-response-go"), keep: $("rec-keep"), road: $("rec-road"),
+  error: $("rec-err"), info: $("rec-info"),
   psdPlot: $("psd-plot"), responsePlot: $("response-plot"),
 }, uPlot, { modesHz: () => analysis.modesHz() }));
 

@@ -28,12 +28,13 @@ class Runs:
     sine: int
     chirp: int
     bump: int
+    sine_10hz: int
 
 
 @pytest.fixture(scope="module")
 def runs(server: Server) -> Runs:
-    """Three runs made over REST at pace fast: a passive sine on the linear plant, a chirp,
-    a bump."""
+    """Runs made over REST at pace fast: a passive sine on the linear plant, a chirp, a
+    bump, another sine."""
     ids = []
     for scenario in (
         {"name": "freq-sine-5hz", "road": {"kind": "sine", "amplitude_m": 0.0005,
@@ -42,6 +43,9 @@ def runs(server: Server) -> Runs:
         {"name": "freq-chirp", "road": {"kind": "chirp", "amplitude_m": 0.0005, "f0_hz": 1.0,
                                         "f1_hz": 20.0}, "duration_s": 20.0, "plant": "linear"},
         {"name": "freq-bump", "road": {"kind": "bump"}, "duration_s": 1.0},
+        {"name": "freq-sine-10hz", "road": {"kind": "sine", "amplitude_m": 0.0005,
+                                            "frequency_hz": 10.0},
+         "duration_s": 3.0, "plant": "linear"},
     ):
         run_id = start(server, scenario, pace="fast")
         assert wait_end(server, run_id)["status"] == "finished"
@@ -114,6 +118,29 @@ def test_a_sine_runs_response_is_drawn_over_the_model(page: Any, server: Server,
     info = str(page.text_content("[data-testid=rec-info]"))
     assert f"measured {float(doc['magnitude'][0]):.4g}" in info
     shots(page, artifacts, "response-sine", "[data-testid=response-plot]")
+
+
+def test_sine_points_of_several_runs_are_collected(page: Any, server: Server,
+                                                  runs: Runs, artifacts: Path) -> None:
+    """With "collect sine points" on, each sine run drawn adds its point (a sweep from
+    several runs), in frequency order; off, a run draws its own point alone."""
+    page.check("[data-testid=rec-keep]")
+    for run_id in (runs.sine_10hz, runs.sine):
+        choose(page, run_id)
+        page.click("[data-testid=rec-response]")
+        page.wait_for_selector(f"[data-testid=response-plot][data-run*='{run_id}'] canvas")
+    plot = page.locator("[data-testid=response-plot]")
+    assert plot.get_attribute("data-points") == "2"
+    assert plot.get_attribute("data-run") == f"{runs.sine},{runs.sine_10hz}"  # 5 Hz first
+    assert "2 sine points collected" in str(page.text_content("[data-testid=rec-info]"))
+    magnitudes = [server.get(f"/api/runs/{r}/response").json()["magnitude"][0]
+                  for r in (runs.sine, runs.sine_10hz)]
+    assert all(m > 0 for m in magnitudes)
+    shots(page, artifacts, "response-sine-points", "[data-testid=response-plot]")
+    page.uncheck("[data-testid=rec-keep]")
+    page.click("[data-testid=rec-response]")
+    page.wait_for_selector(f"[data-testid=response-plot][data-run='{runs.sine}'] canvas")
+    assert plot.get_attribute("data-points") == "1"
 
 
 def test_a_chirp_runs_response_has_its_coherence(page: Any, runs: Runs,

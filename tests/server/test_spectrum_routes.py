@@ -226,3 +226,16 @@ def test_a_live_run_is_analysed_on_the_samples_stored_so_far(client: TestClient)
     finally:
         client.post(f"/api/runs/{run_id}/stop")
         wait_end(client, run_id)
+
+
+def test_a_full_analysis_pool_answers_503_with_retry_after(tmp_path: Any) -> None:
+    """The pool's one place taken (as a long job would take it): both routes answer 503
+    with Retry-After before reading the run, as the fixed analysis routes do."""
+    settings = Settings(data=tmp_path, analysis_workers=1, analysis_queue=0)
+    with TestClient(create_app(settings)) as c:
+        c.app.state.analysis.admit()  # type: ignore[attr-defined]
+        for path in ("/api/runs/1/psd?channel=acc_s", "/api/runs/1/response"):
+            r = c.get(path)
+            assert r.status_code == 503, r.text
+            assert r.headers["retry-after"] == "1"
+            assert "analysis busy" in r.json()["detail"]
