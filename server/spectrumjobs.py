@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from server import spectrummodel
 from server.storereads import stored_shape
@@ -32,7 +33,7 @@ from server.storevalues import blocks
 from sim.errors import ParameterError
 from sim.spectrum import MIN_SEGMENT, h1_estimate, psd, sine_point
 
-FloatArray = np.ndarray
+FloatArray = npt.NDArray[np.float64]
 RESPONSES = ("H_A", "H_RS", "H_TD")
 SOURCES = ("true", "measured")
 OUTPUTS = {  # (column, sign): H_RS = (zs − zu)/żr = −zsusp/żr, H_TD = (zu − zr)/żr = −zt/żr

@@ -85,7 +85,9 @@ export function responsePlots(uPlot, container, doc, modesHz = []) {
   const tables = [[doc.f_hz, doc.magnitude, doc.phase_deg]];
   if (curve) tables.unshift([curve.f_hz, curve.magnitude, curve.phase_deg]);
   const fAll = [...doc.f_hz, ...(curve ? [curve.f_hz[0], curve.f_hz[curve.f_hz.length - 1]] : [])];
-  const x = { ...logX, auto: false, range: [Math.min(...fAll), Math.max(...fAll)] }; // one x range for all
+  let [lo, hi] = [Math.min(...fAll), Math.max(...fAll)];
+  if (!(hi > lo)) [lo, hi] = [lo / 3, hi * 3]; // one sine point and no model curve
+  const x = { ...logX, auto: false, range: [lo, hi] }; // one x range for all the plots
   const measuredSeries = (label) => ({
     label, stroke: MEASURED, width: chirp ? 1.5 : 0, spanGaps: chirp,
     points: { show: true, size: chirp ? 4 : 9, fill: MEASURED, stroke: MEASURED }, value: val,

@@ -110,6 +110,7 @@ def test_sine_response_of_the_linear_plant_is_the_model(client: TestClient,
         assert doc["phase_deg"][0] == pytest.approx(doc["model"]["phase_deg"][0], abs=0.5)
         assert doc["residual"]["output"] < 0.01 and doc["residual"]["input"] < 1e-9
         assert doc["model"]["controller"] == "passive"
+        assert doc["notes"] == []  # the run's stored parameters were read back
         assert doc["window"]["periods"] == 20  # 4 s of the second half at 5 Hz
 
 
@@ -145,6 +146,32 @@ def test_measured_channels_and_lqr_model(client: TestClient) -> None:
     model = abs(model_H(MECH, "H_RS", [3.0], K)[0])
     assert true["model"]["magnitude"][0] == pytest.approx(model, rel=1e-9)
     assert true["magnitude"][0] == pytest.approx(model, rel=0.01)
+
+
+def test_skyhook_model_and_a_controller_without_one(client: TestClient) -> None:
+    """Skyhook Fa = −c_sky·żs is the state feedback K = [0, c_sky, 0, 0]; a force_pid test
+    (its force is a waveform, not a feedback) has no road-response model: null, and a note.
+
+    The measured point is 1.7 % below the continuous model: the loop holds the force over
+    each 1 ms tick (half a tick of delay), and skyhook passes it straight into z̈s
+    (c_sky/ms = 42 1/s of the 4.1 1/s |H_A|); the gap falls with the period (0.33 % at
+    5 kHz, measured offline), so 3 % here."""
+    sky = sine_run(client, 0.0005, 4.0, 4.0, plant="linear",
+                   controller={"kind": "skyhook", "c_sky_Nspm": 300.0})
+    doc = client.get(f"/api/runs/{sky}/response").json()
+    assert doc["model"]["controller"] == "skyhook" and doc["model"]["K"] == [0, 300, 0, 0]
+    model = abs(model_H(MECH, "H_A", [4.0], np.array([0.0, 300.0, 0.0, 0.0]))[0])
+    assert doc["model"]["magnitude"][0] == pytest.approx(model, rel=1e-9)
+    assert doc["magnitude"][0] == pytest.approx(model, rel=0.03)
+    pid = sine_run(client, 0.0005, 4.0, 2.0, actuator={"kind": "voice_coil"},
+                   controller={"kind": "force_pid",
+                               "reference": {"kind": "sine", "amplitude_N": 1.0,
+                                             "frequency_hz": 0.5}})
+    doc = client.get(f"/api/runs/{pid}/response").json()
+    assert doc["model"] == {"controller": "force_pid", "K": None, "magnitude": None,
+                            "phase_deg": None, "curve": None}
+    assert "a force_pid test has no road-response model" in doc["notes"]
+    assert len(doc["magnitude"]) == 1
 
 
 def test_chirp_response_against_the_model_with_coherence(client: TestClient) -> None:
