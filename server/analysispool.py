@@ -104,7 +104,7 @@ def _call(job: Job, args: tuple[Any, ...]) -> tuple[str, Any]:
 
 def _warm() -> tuple[str, Any]:
     """Import and run every job once on a tiny input, so the first request is not slow."""
-    from server import analysis
+    from server import analysis, spectrumjobs
     from sim.lqr import LqrWeights
     from sim.params import RigConfig
 
@@ -112,6 +112,7 @@ def _warm() -> tuple[str, Any]:
     analysis.modes_json(rig)
     analysis.lqr_json(rig, weights)
     analysis.bode_json(rig, weights, 1.0, 10.0, 3)
+    spectrumjobs.warm()
     return "ok", b""
 
 

@@ -133,6 +133,19 @@ def _live_note(run: dict[str, Any]) -> list[str]:
 # -- the jobs --------------------------------------------------------------------------------
 
 
+def warm() -> None:
+    """The computations of both jobs once on a tiny signal (the analysis pool's warm-up):
+    their imports, scipy.signal's above all, are then done before the first request."""
+    t = np.arange(MIN_SEGMENT * 2) / 1000.0
+    x, y = np.sin(2 * np.pi * 50.0 * t), np.cos(2 * np.pi * 50.0 * t)
+    psd(x, 1000.0)
+    h1_estimate(x, y, 1000.0)
+    sine_point(x, y, 1000.0, 50.0)
+    spectrummodel.model_document(
+        {"id": 0, "scenario": {"controller": {"kind": "passive"}},
+         "parameters": {}, "events": []}, "H_A", np.array([1.0]))
+
+
 def psd_json(database: str, run: dict[str, Any], channel: str, unit: str,
              segment_s: float | None, detrend: str) -> bytes:
     """GET /api/runs/{id}/psd: Welch's PSD of `channel` of the run (sim.spectrum.psd)."""

@@ -18,6 +18,7 @@ const RESPONSE_ROADS = new Set(["sine", "chirp"]);
 const MEASURED = "#d62728";
 const MODEL = "#1f77b4";
 const RUNS_LISTED = 100;
+const DYNAMIC_RANGE = 1e10; // the PSD plot spans at most 100 dB below its peak
 
 const val = (u, v) => (v === null || v === undefined ? "–" : tick(v));
 const logX = { time: false, distr: 3, log: 10 };
@@ -54,7 +55,9 @@ export function psdPlot(uPlot, container, doc) {
     width: Math.max(300, container.clientWidth - 14),
     height: 260,
     title,
-    scales: { x: logX, y: { distr: 3, log: 10 } },
+    // at most DYNAMIC_RANGE below the peak: a noise-free simulated channel's floor (1e-20)
+    // would take the plot over
+    scales: { x: logX, y: { distr: 3, log: 10, range: (u, min, max) => uPlot.rangeLog(Math.max(min, max / DYNAMIC_RANGE), max, 10, false) } },
     legend: { show: true, live: true },
     cursor: { drag: { x: true, y: false } },
     axes: axes("frequency [Hz]", `PSD [${doc.psd_unit}]`),

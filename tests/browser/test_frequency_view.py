@@ -20,6 +20,9 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 MIN_PNG_BYTES = 8_000
 """A chart of 1000 px × 200 px with axes, grid and a curve is tens of kB; a blank or
 title-only canvas a few hundred bytes."""
+ANALYSIS_WAIT_MS = 60_000
+"""The bound on a plot's answer: the analysis worker runs at a lower priority (nice 10), so
+on a busy machine a request may wait seconds for it."""
 SIZES = {"1280": {"width": 1280, "height": 800}, "1024": {"width": 1024, "height": 640}}
 
 
@@ -68,6 +71,11 @@ def page(open_page: OpenPage, server: Server, runs: Runs) -> Iterator[Any]:
     assert rest == [], rest
 
 
+def drawn(page: Any, selector: str) -> Any:
+    """The element once `selector` (a plot's canvas) is visible, waiting for the server."""
+    return page.wait_for_selector(selector, timeout=ANALYSIS_WAIT_MS)
+
+
 def choose(page: Any, run_id: int) -> None:
     page.select_option("[data-testid=rec-run]", str(run_id))
     page.wait_for_function(
@@ -92,7 +100,7 @@ def test_the_psd_of_a_run_is_drawn_log_log_with_its_rms(page: Any, server: Serve
     choose(page, runs.sine)
     page.select_option("[data-testid=rec-channel]", "acc_s")
     page.click("[data-testid=rec-psd]")
-    box = page.wait_for_selector("[data-testid=psd-plot][data-series='1'] canvas")
+    box = drawn(page, "[data-testid=psd-plot][data-series='1'] canvas")
     assert box is not None
     psd = server.get(f"/api/runs/{runs.sine}/psd", params={"channel": "acc_s"}).json()
     plot = page.locator("[data-testid=psd-plot]")
@@ -109,7 +117,7 @@ def test_a_sine_runs_response_is_drawn_over_the_model(page: Any, server: Server,
     choose(page, runs.sine)
     page.select_option("#rec-response", "H_A")
     page.click("[data-testid=rec-response]")
-    page.wait_for_selector("[data-testid=response-plot][data-kind='sine'] canvas")
+    drawn(page, "[data-testid=response-plot][data-kind='sine'] canvas")
     plot = page.locator("[data-testid=response-plot]")
     assert plot.get_attribute("data-series") == "2"  # model curve + measured point
     assert plot.get_attribute("data-points") == "1"
@@ -128,7 +136,7 @@ def test_sine_points_of_several_runs_are_collected(page: Any, server: Server,
     for run_id in (runs.sine_10hz, runs.sine):
         choose(page, run_id)
         page.click("[data-testid=rec-response]")
-        page.wait_for_selector(f"[data-testid=response-plot][data-run*='{run_id}'] canvas")
+        drawn(page, f"[data-testid=response-plot][data-run*='{run_id}'] canvas")
     plot = page.locator("[data-testid=response-plot]")
     assert plot.get_attribute("data-points") == "2"
     assert plot.get_attribute("data-run") == f"{runs.sine},{runs.sine_10hz}"  # 5 Hz first
@@ -139,7 +147,7 @@ def test_sine_points_of_several_runs_are_collected(page: Any, server: Server,
     shots(page, artifacts, "response-sine-points", "[data-testid=response-plot]")
     page.uncheck("[data-testid=rec-keep]")
     page.click("[data-testid=rec-response]")
-    page.wait_for_selector(f"[data-testid=response-plot][data-run='{runs.sine}'] canvas")
+    drawn(page, f"[data-testid=response-plot][data-run='{runs.sine}'] canvas")
     assert plot.get_attribute("data-points") == "1"
 
 
@@ -147,7 +155,7 @@ def test_a_chirp_runs_response_has_its_coherence(page: Any, runs: Runs,
                                                  artifacts: Path) -> None:
     choose(page, runs.chirp)
     page.click("[data-testid=rec-response]")
-    page.wait_for_selector("[data-testid=response-plot][data-kind='chirp'] canvas")
+    drawn(page, "[data-testid=response-plot][data-kind='chirp'] canvas")
     assert page.locator("[data-testid=response-plot] canvas").count() == 3  # + coherence
     assert int(page.get_attribute("[data-testid=response-plot]", "data-points") or 0) > 20
     assert "γ² > 0.9 at" in str(page.text_content("[data-testid=rec-info]"))
@@ -179,9 +187,9 @@ def test_png_export_of_the_bode_psd_response_and_overlay(page: Any, runs: Runs,
                                                          tmp_path: Path, artifacts: Path) -> None:
     choose(page, runs.sine)
     page.click("[data-testid=rec-psd]")
-    page.wait_for_selector("[data-testid=psd-plot] canvas")
+    drawn(page, "[data-testid=psd-plot] canvas")
     page.click("[data-testid=rec-response]")
-    page.wait_for_selector("[data-testid=response-plot][data-kind='sine'] canvas")
+    drawn(page, "[data-testid=response-plot][data-kind='sine'] canvas")
     for selector, name in (
         ("[data-testid=bode-plot] [data-plot='bode-H_A-magnitude']", "bode-H_A-magnitude.png"),
         ("[data-testid=psd-plot] [data-testid=png-export]", None),
