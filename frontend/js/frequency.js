@@ -6,8 +6,7 @@
 // model's Bode curve for the run's own controller, magnitude and phase (and γ² for a chirp),
 // in the look of the Bode plot above; "collect sine points" keeps the point of each sine run
 // drawn, so that several sine runs make a sweep. Every number is the server's; the page only
-// draws.
-// A refusal (422: the field and its range) is shown in one line, not as a page error.
+// draws. A refusal (422: the field and its range) is shown in one line, not as a page error.
 
 import { api, ApiError } from "./api.js";
 import { el, fmt } from "./dom.js";
@@ -30,7 +29,7 @@ function axes(xLabel, yLabel, extra = {}) {
   ];
 }
 
-/** A box with a title row (the title and its PNG button) and the chart below. */
+/** A row with the chart's PNG button, and the chart's box below it (returned). */
 function chartBox(parent, getPlot, title, name) {
   const chart = el("div", { class: "freq-chart" });
   parent.append(el("div", { class: "freq-head" }, pngButton(getPlot, title, name)), chart);

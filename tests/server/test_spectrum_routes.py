@@ -239,8 +239,11 @@ def test_refusals_name_the_field_and_range(client: TestClient, linear_sine: int)
 
 
 def test_a_live_run_is_analysed_on_the_samples_stored_so_far(client: TestClient) -> None:
-    """A realtime run, asked mid-way: the answer says live and covers what was stored."""
+    """A realtime LQR run, asked mid-way: the answer says live and covers what was stored;
+    after a live change of its weights the response's notes say the model is for the gains
+    as started."""
     run_id = start(client, {"road": {"kind": "sine", "amplitude_m": 0.001, "frequency_hz": 5.0},
+                            "controller": {"kind": "lqr", "weights": "ride-moderate"},
                             "duration_s": 20.0}, pace="realtime")
     try:
         wait_until(lambda: client.get(f"/api/runs/{run_id}").json()["n_samples"] > 1000,
@@ -250,6 +253,15 @@ def test_a_live_run_is_analysed_on_the_samples_stored_so_far(client: TestClient)
         assert doc["notes"] and "stored so far" in doc["notes"][0]
         response = client.get(f"/api/runs/{run_id}/response").json()
         assert response["live"] is True and response["f_hz"] == [5.0]
+        assert not any("gains changed" in n for n in response["notes"])
+        r = client.patch(f"/api/runs/{run_id}/gains", json={"lqr": {"weights": "ride-heavy"}})
+        assert r.status_code == 200, r.text
+
+        def noted() -> bool:  # the event is stored by the recorder's thread, soon after
+            notes = client.get(f"/api/runs/{run_id}/response").json()["notes"]
+            return any("gains changed during the run" in n for n in notes)
+
+        wait_until(noted, "the gain change in the response's notes", timeout_s=10.0)
     finally:
         client.post(f"/api/runs/{run_id}/stop")
         wait_end(client, run_id)
