@@ -93,6 +93,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from server import presetroutes, previewroutes
     app.include_router(previewroutes.router)
     app.include_router(presetroutes.router)
+    from server.spectrumroutes import router as spectrum_router
+    app.include_router(spectrum_router)
     frontend.mount_frontend(app)  # after the routers: /api and the schema pages win
     app.add_exception_handler(ParameterError, _parameter_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
