@@ -65,7 +65,7 @@ class Server:
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[str] | None = None
 
-    def start(self, timeout_s: float = 90.0) -> None:
+    def start(self, timeout_s: float = 180.0) -> None:
         token = ["--token", self.token] if self.token else []
         rig = ["--rig", self.rig, "--rig-key", str(self.rig_key)] if self.rig else []
         rig += ["--rig-file", str(self.rig_file)] if self.rig_file else []
@@ -74,7 +74,8 @@ class Server:
              "--data", str(self.data), *token, *rig],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             start_new_session=True, env={**child_environment(), **self.env})
-        deadline = time.monotonic() + timeout_s  # the first start may compile the simulator
+        # the first start may compile the simulator; the bound only stops a stuck start
+        deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 err = self.proc.stderr.read() if self.proc.stderr else ""
@@ -84,7 +85,8 @@ class Server:
                     return
             except httpx.HTTPError:
                 time.sleep(0.1)
-        raise AssertionError("server did not come up")
+        self.kill_all()  # neither the web process nor its loop process outlives the test
+        raise AssertionError(f"server did not come up in {timeout_s:g} s")
 
     def stop(self) -> None:
         proc = self.proc
