@@ -25,6 +25,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from live_server import Server
+from waiting import wait_until
 
 from server.frontend import UPLOT_MISSING, mount_frontend
 from sim.simulator import COLUMNS
@@ -87,6 +88,11 @@ class Dash:
         self.page.wait_for_function(
             "(w) => document.querySelector('[data-testid=run-status]').textContent.includes(w)",
             arg=word, timeout=timeout_s * 1000)
+
+    def wait_run_status(self, run_id: int, status: str) -> None:
+        """The stored run's status becomes `status` (the bound only stops a stuck test)."""
+        wait_until(lambda: self.run(run_id)["status"] == status,
+                   f"run {run_id} stored as {status}")
 
     def start(self, preset: str) -> int:
         self.tab("Live")
@@ -200,7 +206,7 @@ def test_the_pages_frame_and_csv_readers_agree_with_the_server(dash: Dash) -> No
 def test_live_gains_change_refusal_and_estop_button(dash: Dash) -> None:
     page = dash.page
     mark = len(dash.errors)
-    run_id = dash.start("force-sine-0.5hz")
+    run_id = dash.start("tune-force-sine-0.5hz")  # 30 s: it cannot end before the e-stop
     kp = page.locator("[data-testid=gain-kp]")
     page.wait_for_function("() => !document.querySelector('[data-testid=gain-kp]').disabled")
     assert kp.input_value() == "0.4"
@@ -228,8 +234,8 @@ def test_live_gains_change_refusal_and_estop_button(dash: Dash) -> None:
     dash.shot("05-gain-change")
 
     page.click("[data-testid=estop]")
-    dash.wait_status("estopped")
-    assert dash.run(run_id)["status"] == "estopped"
+    dash.wait_status("estopped")  # the e-stop's answer; the record follows the loop's end
+    dash.wait_run_status(run_id, "estopped")
     page.wait_for_timeout(200)
     dash.shot("06-estopped")
     assert dash.errors_since(mark, allow=HTTP_4XX) == []  # the 409 is logged as a resource error
@@ -237,7 +243,7 @@ def test_live_gains_change_refusal_and_estop_button(dash: Dash) -> None:
 
 def test_frame_rate_while_1khz_streams_and_escape_is_the_estop_key(dash: Dash) -> None:
     page = dash.page
-    run_id = dash.start("sine-0.5hz-passive")  # 8 s at 1 kHz
+    run_id = dash.start("tune-sine-2hz-lqr-actuator")  # 30 s at 1 kHz
     page.wait_for_timeout(300)
     # the frame rate while 1 kHz streams (figures in test-artifacts/frame-rate.txt)
     rate = page.evaluate(FPS_JS)
@@ -251,8 +257,8 @@ def test_frame_rate_while_1khz_streams_and_escape_is_the_estop_key(dash: Dash) -
     assert rate["fps"] > 0 and rate["redraws"] > 0
     page.locator("[data-testid=preset-select]").focus()  # a key anywhere on the page
     page.keyboard.press("Escape")
-    dash.wait_status("estopped")
-    assert dash.run(run_id)["status"] == "estopped"
+    dash.wait_status("estopped")  # the e-stop's answer; the record follows the loop's end
+    dash.wait_run_status(run_id, "estopped")
     events = dash.run(run_id)["events"]
     assert events[-1]["kind"] == "estop"
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import pytest
 from live_server import Server
+from waiting import wait_until
 
 from sim.presets import preset
 
@@ -244,8 +245,10 @@ def test_a_value_above_the_limit_is_refused_and_never_reaches_the_loop(live: Liv
     page.keyboard.press("Escape")
     page.wait_for_function(
         "() => document.querySelector('[data-testid=run-status]').dataset.status === 'estopped'")
+    # the e-stop's answer turns the page; the stored record follows the loop's end
+    wait_until(lambda: live.server.get(f"/api/runs/{live.run_id}").json()["status"]
+               == "estopped", "the run stored as estopped")
     run = live.server.get(f"/api/runs/{live.run_id}").json()
-    assert run["status"] == "estopped"
     assert [e["kind"] for e in run["events"]] == ["estop"]
     assert kp.input_value() == "0.4"
     assert kp.get_attribute("data-pending") == "false"
