@@ -57,7 +57,9 @@ export function requestToken() {
   return pendingToken;
 }
 
-export async function call(method, path, body, retried = false) {
+/** One HTTP call of the API: {data (the JSON answer, or its text), headers}; an answer not
+ * 2xx is an ApiError (status, detail); a 401 asks for the token once and repeats the call. */
+export async function request(method, path, body, retried = false) {
   const init = { method, credentials: "same-origin", headers: {} };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
@@ -66,7 +68,7 @@ export async function call(method, path, body, retried = false) {
   const res = await fetch(path, init);
   if (res.status === 401 && !retried) {
     await requestToken();
-    return call(method, path, body, true);
+    return request(method, path, body, true);
   }
   const text = await res.text();
   let data = null;
@@ -78,7 +80,12 @@ export async function call(method, path, body, retried = false) {
     }
   }
   if (!res.ok) throw new ApiError(res.status, data && data.detail !== undefined ? data.detail : data);
-  return data;
+  return { data, headers: res.headers };
+}
+
+/** request()'s JSON answer alone. */
+export async function call(method, path, body) {
+  return (await request(method, path, body)).data;
 }
 
 function query(params) {

@@ -1,4 +1,4 @@
-// Two helpers the modules share: build an element, and format a number for people.
+// Helpers the modules share: build an element, format a number for people, save a download.
 
 /** el("div", {class: "x", text: "hi", "data-testid": "y"}, child, "text", …) */
 export function el(tag, attrs = {}, ...children) {
@@ -21,4 +21,14 @@ export function fmt(v, digits = 4) {
   const a = Math.abs(v);
   if (a >= 1e-3 && a < 1e6) return String(Number(v.toPrecision(digits)));
   return v.toExponential(digits - 1);
+}
+
+/** Save `blob` as a download named `filename` (a link clicked, its URL freed afterwards). */
+export function downloadBlob(filename, blob) {
+  const url = URL.createObjectURL(blob);
+  const a = el("a", { href: url, download: filename });
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
 }

@@ -2,7 +2,7 @@
 // (only its legend is HTML), so the PNG is that canvas, on a white background, with the
 // plot's title written above it, at the device's pixel ratio.
 
-import { el } from "./dom.js";
+import { downloadBlob, el } from "./dom.js";
 
 const TITLE_PX = 18;
 
@@ -31,13 +31,7 @@ export function pngBlob(u, title = "") {
 
 /** Download the chart as `filename` (a .png name). */
 export async function savePng(u, title, filename) {
-  const blob = await pngBlob(u, title);
-  const url = URL.createObjectURL(blob);
-  const a = el("a", { href: url, download: filename });
-  document.body.append(a);
-  a.click();
-  a.remove();
-  setTimeout(() => URL.revokeObjectURL(url), 10000);
+  downloadBlob(filename, await pngBlob(u, title));
 }
 
 /**

@@ -4,31 +4,7 @@
 // sidecar (GET /api/runs/{id}/metadata). Errors are api.js's ApiError (status, detail); a
 // 401 asks for the token once (api.js requestToken) and the call is repeated.
 
-import { ApiError, requestToken } from "./api.js";
-
-async function send(method, path, body, retried = false) {
-  const init = { method, credentials: "same-origin", headers: {} };
-  if (body !== undefined) {
-    init.headers["Content-Type"] = "application/json";
-    init.body = JSON.stringify(body);
-  }
-  const res = await fetch(path, init);
-  if (res.status === 401 && !retried) {
-    await requestToken();
-    return send(method, path, body, true);
-  }
-  const text = await res.text();
-  let data = null;
-  if (text) {
-    try {
-      data = JSON.parse(text);
-    } catch {
-      data = text;
-    }
-  }
-  if (!res.ok) throw new ApiError(res.status, data && data.detail !== undefined ? data.detail : data);
-  return { data, headers: res.headers };
-}
+import { request as send } from "./api.js";
 
 /** GET /api/runs with {limit, offset, name, status, controller, since, until} -> {runs, total}. */
 export async function listRuns(params) {

@@ -7,7 +7,7 @@
 // server validates the scenario as a run's; its refusal is shown in the form.
 
 import { ApiError, call } from "./api.js";
-import { el } from "./dom.js";
+import { downloadBlob, el } from "./dom.js";
 
 export const FORMAT = "quartercar-preset";
 export const NAME_RULE = /^[A-Za-z0-9_-][A-Za-z0-9._-]{0,99}$/;
@@ -42,15 +42,6 @@ export function readPresetFile(text) {
     throw new Error('the file has no "scenario" object');
   }
   return { name: typeof doc.name === "string" ? doc.name : "", description: typeof doc.description === "string" ? doc.description : "", scenario: doc.scenario };
-}
-
-function download(filename, blob) {
-  const url = URL.createObjectURL(blob);
-  const a = el("a", { href: url, download: filename });
-  document.body.append(a);
-  a.click();
-  a.remove();
-  setTimeout(() => URL.revokeObjectURL(url), 10000);
 }
 
 export class UserPresetsUi {
@@ -200,7 +191,7 @@ export class UserPresetsUi {
     }
     const name = cur.scenario.name && NAME_RULE.test(cur.scenario.name) ? cur.scenario.name : "scenario";
     const doc = presetDocument(name, "", cur.scenario);
-    download(`${name}.json`, new Blob([`${JSON.stringify(doc, null, 1)}\n`], { type: "application/json" }));
+    downloadBlob(`${name}.json`, new Blob([`${JSON.stringify(doc, null, 1)}\n`], { type: "application/json" }));
   }
 
   async importFile() {
