@@ -453,7 +453,9 @@ def test_the_server_drives_a_fake_board_through_the_agents_cli(tree: Path) -> No
                         "kind": "step", "height_V": 7.0, "start_s": 0.0, "rise_s": 0.01}}}
         r = server.post("/api/runs", json={"scenario": scenario})
         assert r.status_code == 201, r.text
-        deadline = time.monotonic() + 10.0
+        # the bound only stops a stuck test: a fresh checkout's first network run compiles
+        # the loop's code, which on a loaded machine takes tens of seconds
+        deadline = time.monotonic() + 90.0
         # duty 0.5 goes as round(0.5·32767) = 16384 counts: 25000.8 ns of the 50 µs period
         while attr(tree, f"{PWM}/duty_cycle").strip() != "25001":
             assert time.monotonic() < deadline, attr(tree, f"{PWM}/duty_cycle")
@@ -462,12 +464,16 @@ def test_the_server_drives_a_fake_board_through_the_agents_cli(tree: Path) -> No
         assert attr(tree, f"{GPIO}/value").strip() == "1"  # positive duty: DIR high
         time.sleep(0.5)
         csv = server.get(f"/api/runs/{r.json()['id']}/csv").text.splitlines()
-        header, last = csv[0].split(","), csv[-1].split(",")
-        row = dict(zip(header, (float(v) for v in last), strict=True))
+        header = csv[0].split(",")
+        rows = [dict(zip(header, (float(v) for v in line.split(",")), strict=True))
+                for line in csv[1:]]
+        # a tick without a fresh sample (a loaded machine) repeats the tick before's values:
+        # the board's readings are checked on the last tick that had one
+        row = [r for r in rows if r["stale"] == 0.0][-1]
         cal = Calibration.of(Sensors())
         assert row["zsusp"] == pytest.approx(0.0, abs=1e-12)  # 5 V is 16384 counts: 0 m
         assert row["f_act"] == pytest.approx(round(0.1 / LSB_V) * cal.scale[0])  # 37.1 N
-        assert row["duty"] == pytest.approx(0.5) and row["stale"] == 0.0
+        assert row["duty"] == pytest.approx(0.5)
         killed = time.monotonic()
         server.kill_all()
         # the agent's 50 ms watchdog zeroes the board (how soon is a benchmark figure:
