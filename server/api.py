@@ -96,7 +96,7 @@ async def estop(request: Request) -> dict[str, Any]:
     return await press(request.app.state.rig, arrived)
 
 
-@router.get("/presets", summary="the thesis's tests by name (as `quartercar presets`)")
+@router.get("/presets", summary="the built-in tests by name (as `quartercar presets`)")
 def presets() -> list[dict[str, Any]]:
     from sim.presets import presets as all_presets
 
