@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from live_agent import Client
+from waiting import wait_until
 
 from agent import board as board_file
 from agent import sysfs
@@ -460,8 +461,11 @@ def test_the_server_drives_a_fake_board_through_the_agents_cli(tree: Path) -> No
         while attr(tree, f"{PWM}/duty_cycle").strip() != "25001":
             assert time.monotonic() < deadline, attr(tree, f"{PWM}/duty_cycle")
             time.sleep(0.02)
-        assert attr(tree, f"{PWM}/enable").strip() == "1"
-        assert attr(tree, f"{GPIO}/value").strip() == "1"  # positive duty: DIR high
+        # (the agent rewrites these files as it goes: polled, as a read mid-write sees "")
+        wait_until(lambda: attr(tree, f"{PWM}/enable").strip() == "1", "the PWM enabled",
+                   timeout_s=5.0)
+        wait_until(lambda: attr(tree, f"{GPIO}/value").strip() == "1",  # positive duty: DIR
+                   "the direction pin high", timeout_s=5.0)
         time.sleep(0.5)
         csv = server.get(f"/api/runs/{r.json()['id']}/csv").text.splitlines()
         header = csv[0].split(",")
@@ -478,10 +482,13 @@ def test_the_server_drives_a_fake_board_through_the_agents_cli(tree: Path) -> No
         server.kill_all()
         # the agent's 50 ms watchdog zeroes the board (how soon is a benchmark figure:
         # bench/rig_benchmark.py); the bound only says it happens
+        # the agent writes a fake tree's files as plain files (truncate, then write): a read
+        # between the two sees "", so each file is polled until it says 0
         while attr(tree, f"{PWM}/duty_cycle").strip() != "0":
             assert time.monotonic() - killed < 5.0, "the board's duty stayed on after the kill"
             time.sleep(0.002)
-        assert attr(tree, f"{PWM}/enable").strip() == "0"
+        wait_until(lambda: attr(tree, f"{PWM}/enable").strip() == "0",
+                   "the PWM disabled after the kill", timeout_s=5.0)
     finally:
         server.stop()
         agent.send_signal(signal.SIGTERM)
